@@ -1,0 +1,183 @@
+"""Argument checks shared by the package.
+
+Every check raises :class:`ValueError` (bad value or shape) or :class:`TypeError` (wrong
+kind of object) with a message that names the argument and the expected value, so that a
+caller can fix the call without reading the source. Nothing here mutates its input.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.floating[Any]]
+
+__all__ = [
+    "FloatArray",
+    "as_covariance",
+    "as_finite_array",
+    "as_positive_definite",
+    "check_int",
+    "check_range",
+]
+
+
+def _shape_text(shape: tuple[int, ...]) -> str:
+    return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def as_finite_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
+    """Return `value` as a new float64 array of `shape`, or raise.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, used in the error message.
+    value : array_like
+        The value to convert.
+    shape : tuple of int
+        The expected shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        A float64 copy of `value`.
+
+    Raises
+    ------
+    TypeError
+        If `value` is not numeric.
+    ValueError
+        If the shape differs or any entry is NaN or infinite.
+
+    Examples
+    --------
+    >>> as_finite_array("z", [1, 2], (2,))
+    array([1., 2.])
+    >>> as_finite_array("z", [1, 2], (3,))
+    Traceback (most recent call last):
+    ...
+    ValueError: z must have shape (3,), got shape (2,)
+    """
+    if value is None:
+        raise TypeError(f"{name} must be an array of shape {_shape_text(shape)}, got None")
+    try:
+        arr = np.array(value, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(
+            f"{name} must be a numeric array of shape {_shape_text(shape)}, "
+            f"got {type(value).__name__}"
+        ) from exc
+    if arr.shape != shape:
+        raise ValueError(
+            f"{name} must have shape {_shape_text(shape)}, got shape {_shape_text(arr.shape)}"
+        )
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    return arr
+
+
+def check_range(
+    name: str,
+    value: Any,
+    low: float,
+    high: float,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """Return `value` as a float inside the interval, or raise ValueError.
+
+    Examples
+    --------
+    >>> check_range("lam1", 0.5, 0.0, 1.0, low_open=True)
+    0.5
+    >>> check_range("lam1", 0.0, 0.0, 1.0, low_open=True)
+    Traceback (most recent call last):
+    ...
+    ValueError: lam1 must be in (0, 1], got 0.0
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    v = float(value)
+    left = "(" if low_open else "["
+    right = ")" if high_open else "]"
+    text = f"{left}{low:g}, {high:g}{right}"
+    too_low = v <= low if low_open else v < low
+    too_high = v >= high if high_open else v > high
+    if not np.isfinite(v) or too_low or too_high:
+        raise ValueError(f"{name} must be in {text}, got {v!r}")
+    return v
+
+
+def check_int(name: str, value: Any, minimum: int = 1) -> int:
+    """Return `value` as an int of at least `minimum`, or raise.
+
+    Examples
+    --------
+    >>> check_int("window", 3)
+    3
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    if int(value) < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {int(value)}")
+    return int(value)
+
+
+def as_covariance(name: str, value: Any, dim: int, *, definite: bool = False) -> FloatArray:
+    """Return a (dim, dim) covariance from a scalar, a diagonal vector or a full matrix.
+
+    A scalar ``v`` means ``v * I``; a vector of length `dim` means ``diag(v)``. The
+    result must be symmetric and positive semi-definite (positive definite if `definite`).
+
+    Examples
+    --------
+    >>> as_covariance("var_w", 2.0, 2)
+    array([[2., 0.],
+           [0., 2.]])
+    >>> as_covariance("var_w", [1.0, -1.0], 2)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: var_w must be positive semi-definite (variances >= 0), got a minimum ...
+    """
+    kind = "positive definite" if definite else "positive semi-definite"
+    arr = np.array(value, dtype=np.float64, copy=True) if value is not None else None
+    if arr is None:
+        raise TypeError(f"{name} must be a scalar, a ({dim},) vector or a ({dim}, {dim}) matrix")
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(dim)
+    elif arr.shape == (dim,):
+        arr = np.diag(arr)
+    elif arr.shape != (dim, dim):
+        raise ValueError(
+            f"{name} must be a scalar, a ({dim},) vector or a ({dim}, {dim}) matrix, "
+            f"got shape {_shape_text(arr.shape)}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    scale = max(1.0, float(np.max(np.abs(arr))))
+    if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-12 * scale):
+        raise ValueError(f"{name} must be symmetric")
+    arr = 0.5 * (arr + arr.T)
+    low = float(np.linalg.eigvalsh(arr)[0])
+    if (definite and low <= 0.0) or low < -1e-12 * scale:
+        raise ValueError(
+            f"{name} must be {kind} (variances {'>' if definite else '>='} 0), "
+            f"got a minimum eigenvalue of {low:.3g}"
+        )
+    return arr
+
+
+def as_positive_definite(name: str, value: Any, dim: int) -> FloatArray:
+    """Like :func:`as_covariance` but strictly positive definite (an initial gain).
+
+    Examples
+    --------
+    >>> as_positive_definite("F0", 1000.0, 2)
+    array([[1000.,    0.],
+           [   0., 1000.]])
+    """
+    return as_covariance(name, value, dim, definite=True)

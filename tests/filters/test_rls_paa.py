@@ -1,0 +1,276 @@
+"""RLS-PAA against independent references: batch weighted least squares, the literal
+MSEE formula, the generic linear filter, and Monte-Carlo covariances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nnrls._validation import FloatArray
+from nnrls.filters import LinearRLSPAAFilter, RLSPAAFilter
+from nnrls.filters import rls_kernels as rk
+from nnrls.filters._rls_base import AntiWindup
+
+
+def random_sequence(
+    rng: np.random.Generator, T: int, n: int, m: int, drift: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    phis = np.column_stack([rng.normal(size=(T, n - 1)), np.ones(T)])
+    theta = rng.normal(size=(m, n))
+    zs = np.empty((T, m))
+    for t in range(T):
+        theta = theta + drift * rng.normal(size=(m, n))
+        zs[t] = theta @ phis[t] + 0.1 * rng.normal(size=m)
+    return zs, phis
+
+
+def rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+@pytest.mark.parametrize("lam1", [1.0, 0.97, 0.8])
+@pytest.mark.parametrize("lam2", [0.0, 0.5, 1.0, 2.0])
+def test_gain_inverse_matches_closed_form(
+    rng: np.random.Generator, lam1: float, lam2: float
+) -> None:
+    n, m, T = 4, 2, 60
+    zs, phis = random_sequence(rng, T, n, m)
+    F0 = 10.0
+    f = RLSPAAFilter(n, m, lam1=lam1, lam2=lam2, F0=F0, msee="off")
+    info = np.eye(n) / F0
+    for t in range(T):
+        f.step(zs[t], phis[t])
+        info = lam1 * info + lam2 * np.outer(phis[t], phis[t])
+        assert rel(np.linalg.inv(f.F), info) < 1e-8
+
+
+@pytest.mark.parametrize("lam1", [1.0, 0.95, 0.7])
+def test_theta_equals_weighted_regularised_least_squares(
+    rng: np.random.Generator, lam1: float
+) -> None:
+    n, m, T = 5, 3, 80
+    zs, phis = random_sequence(rng, T, n, m, drift=0.05)
+    theta0 = rng.normal(size=(m, n))
+    F0 = np.diag(rng.uniform(1.0, 50.0, size=n))
+    f = RLSPAAFilter(n, m, theta=theta0, lam1=lam1, lam2=1.0, F0=F0, msee="off")
+    for k in range(1, T + 1):
+        f.step(zs[k - 1], phis[k - 1])
+        w = lam1 ** (k - np.arange(1, k + 1))  # weight of sample i is lam1^(k-i)
+        A = lam1**k * np.linalg.inv(F0) + (phis[:k].T * w) @ phis[:k]
+        b = lam1**k * np.linalg.inv(F0) @ theta0.T + (phis[:k].T * w) @ zs[:k]
+        batch = np.linalg.solve(A, b).T
+        assert rel(f.theta, batch) < 1e-8
+
+
+def test_constant_gain_when_lam2_is_zero(rng: np.random.Generator) -> None:
+    n, m = 3, 2
+    zs, phis = random_sequence(rng, 30, n, m)
+    f = RLSPAAFilter(n, m, lam1=1.0, lam2=0.0, F0=0.05, msee="off")
+    theta = np.zeros((m, n))
+    for z, phi in zip(zs, phis, strict=True):
+        f.step(z, phi)
+        theta = theta + np.outer(z - theta @ phi, 0.05 * phi)  # K = F0 phi
+        np.testing.assert_array_equal(f.F, 0.05 * np.eye(n))
+        np.testing.assert_allclose(f.theta, theta, rtol=1e-12)
+
+
+def run_pair(
+    rng: np.random.Generator,
+    T: int,
+    n: int,
+    m: int,
+    *,
+    X0: np.ndarray | None = None,
+    vary_w: bool = False,
+    **kw: object,
+) -> float:
+    zs, phis = random_sequence(rng, T, n, m, drift=0.02)
+    fast = RLSPAAFilter(n, m, X_theta0=X0, **kw)  # type: ignore[arg-type]
+    slow = RLSPAAFilter(n, m, X_theta0=X0, msee="dense", **kw)  # type: ignore[arg-type]
+    worst = 0.0
+    for t in range(T):
+        W = np.diag(rng.uniform(0.01, 0.1, size=m)) if vary_w and t > T // 2 else None
+        for f in (fast, slow):
+            f.step(zs[t], phis[t], W)
+        mf, cf = fast.predict_measurement(phis[t])
+        ms, cs = slow.predict_measurement(phis[t])
+        np.testing.assert_array_equal(mf, ms)
+        Xf, Xs = fast.X_theta, slow.X_theta
+        assert Xf is not None and Xs is not None
+        worst = max(worst, rel(Xf, Xs), rel(cf, cs), rel(fast.E, slow.E))
+    return worst
+
+
+def test_structured_msee_equals_dense_over_2000_steps(rng: np.random.Generator) -> None:
+    assert run_pair(rng, 2000, 4, 3, lam1=0.99, var_w=0.01, window=5) < 1e-6
+
+
+def test_structured_central_path_equals_dense(rng: np.random.Generator) -> None:
+    n, m = 4, 3
+    A = rng.normal(size=(n * m, n * m))
+    X0 = A @ A.T / (n * m)
+    assert run_pair(rng, 300, n, m, X0=X0, lam1=0.98, var_w=0.02) < 1e-6
+    assert run_pair(rng, 300, n, m, vary_w=True, lam1=0.98, var_w=0.02) < 1e-6
+
+
+def test_structured_msee_equals_dense_at_paper_size(rng: np.random.Generator) -> None:
+    assert run_pair(rng, 40, 41, 9, lam1=0.998, var_w=1e-4) < 1e-6
+
+
+def test_linear_filter_with_kronecker_h_equals_rls_paa(rng: np.random.Generator) -> None:
+    n, m, T = 4, 3, 200
+    zs, phis = random_sequence(rng, T, n, m, drift=0.02)
+    theta0 = rng.normal(size=(m, n))
+    a = RLSPAAFilter(n, m, theta=theta0, lam1=0.97, lam2=1.3, var_w=0.05)
+    b = LinearRLSPAAFilter(n * m, m, theta=theta0.ravel(), lam1=0.97, lam2=1.3, var_w=0.05)
+    for z, phi in zip(zs, phis, strict=True):
+        a.step(z, phi)
+        b.step(z, rk.kron_measurement_matrix(phi, m))
+    np.testing.assert_allclose(a.theta.ravel(), b.theta, rtol=1e-9)
+    np.testing.assert_allclose(np.kron(np.eye(m), a.F), b.F, rtol=1e-9, atol=1e-12)
+    Xa, Xb = a.X_theta, b.X_theta
+    assert Xa is not None and Xb is not None
+    assert rel(Xa, Xb) < 1e-8
+
+
+def test_pure_kernels_agree_with_the_class(rng: np.random.Generator) -> None:
+    n, m, T = 5, 2, 50
+    zs, phis = random_sequence(rng, T, n, m)
+    f = RLSPAAFilter(n, m, lam1=0.95, var_w=0.1, window=3, drift=True)
+    theta: FloatArray = np.zeros((m, n))
+    F: FloatArray = 1000.0 * np.eye(n)
+    N: FloatArray = np.zeros((n, n))
+    E: FloatArray = np.zeros(n * m)
+    W = 0.1 * np.eye(m)
+    changes: list[FloatArray] = []
+    for z, phi in zip(zs, phis, strict=True):
+        f.step(z, phi)
+        F = rk.forget(F, 0.95)
+        out = rk.adapt_kron(theta, F, phi, z, 1.0)
+        changes = [*changes, (out.theta - theta).ravel()][-3:]
+        N = rk.msee_factored_kron(N, phi, out.K)
+        E = rk.expected_error_kron(E, phi, out.K, np.mean(changes, axis=0))
+        theta, F = out.theta, out.F
+    np.testing.assert_array_equal(f.theta, theta)
+    np.testing.assert_array_equal(f.F, F)
+    np.testing.assert_allclose(f.E, E, rtol=1e-12, atol=1e-15)  # mean over a ring buffer
+    X = f.X_theta
+    assert X is not None
+    np.testing.assert_allclose(X, np.kron(W, N) + np.outer(E, E), rtol=1e-14, atol=0)
+
+
+def test_parameter_error_shrinks_like_one_over_sqrt_k() -> None:
+    n, m, K = 3, 1, 4000
+    checkpoints = np.array([40, 400, 4000])
+    errs = np.zeros((30, checkpoints.size))
+    for seed in range(30):
+        g = np.random.default_rng(seed)
+        true = g.normal(size=(m, n))
+        f = RLSPAAFilter(n, m, lam1=1.0, msee="off")
+        for k in range(1, K + 1):
+            phi = np.append(g.normal(size=n - 1), 1.0)
+            f.step(true @ phi + 0.5 * g.normal(size=m), phi)
+            if k in checkpoints:
+                errs[seed, list(checkpoints).index(k)] = np.linalg.norm(f.theta - true)
+    rms = np.sqrt(np.mean(errs**2, axis=0))
+    slope = np.polyfit(np.log(checkpoints), np.log(rms), 1)[0]
+    assert -0.6 < slope < -0.4, slope
+
+
+def test_msee_matches_monte_carlo_and_ellipsoids_cover_95_percent() -> None:
+    from scipy.stats import chi2
+
+    n, m, T, runs = 4, 3, 25, 3000
+    g = np.random.default_rng(7)
+    phis = np.column_stack([g.normal(size=(T, n - 1)), np.ones(T)])
+    L = g.normal(size=(n * m, n * m)) * 0.3
+    prior = L @ L.T + 0.05 * np.eye(n * m)
+    Wtrue = np.diag([0.02, 0.05, 0.01])
+    ref = RLSPAAFilter(n, m, lam1=0.9, F0=5.0, var_w=Wtrue, X_theta0=prior, drift=False)
+    covs = []
+    for t in range(T):
+        covs.append(ref.predict_measurement(phis[t])[1])
+        ref.step(np.zeros(m), phis[t])  # the gain does not depend on the targets
+    X = ref.X_theta
+    assert X is not None
+    thetas = g.multivariate_normal(np.zeros(n * m), prior, size=runs)
+    Lw = np.linalg.cholesky(Wtrue)
+    est = np.zeros((runs, m, n))
+    inside = np.zeros(T)
+    q = chi2.ppf(0.95, m)
+    F: FloatArray = 5.0 * np.eye(n)
+    for t in range(T):
+        z = thetas.reshape(runs, m, n) @ phis[t] + g.normal(size=(runs, m)) @ Lw.T
+        err = z - est @ phis[t]
+        inside[t] = np.mean(np.einsum("ri,ij,rj->r", err, np.linalg.inv(covs[t]), err) <= q)
+        F = F / 0.9  # the same gains for every run, vectorised over runs
+        out = rk.adapt_kron(np.zeros((m, n)), F, phis[t], np.zeros(m), 1.0)
+        est = est + err[:, :, None] * out.K[None, None, :]
+        F = out.F
+    dev = thetas - est.reshape(runs, -1)
+    mc = dev.T @ dev / runs
+    se = np.sqrt((np.outer(np.diag(X), np.diag(X)) + X**2) / runs)
+    assert np.max(np.abs(mc - X) / se) < 5.0
+    se_cov = np.sqrt(0.95 * 0.05 / runs)
+    assert abs(inside.mean() - 0.95) < 3 * se_cov
+    assert np.all(np.abs(inside - 0.95) < 5 * se_cov)
+
+
+def test_missing_measurement_adapts_nothing(rng: np.random.Generator) -> None:
+    zs, phis = random_sequence(rng, 20, 4, 2)
+    f = RLSPAAFilter(4, 2, lam1=0.99)
+    for z, phi in zip(zs[:10], phis[:10], strict=True):
+        f.step(z, phi)
+    before = f.state_dict()
+    f.update(None, phis[10])
+    after = f.state_dict()
+    for key, value in before.items():
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(after[key], value)
+        else:
+            assert after[key] == value
+    assert f.y is None
+
+
+def test_f_and_x_theta_stay_symmetric_psd(rng: np.random.Generator) -> None:
+    for X0 in (None, np.eye(12) * 0.1):
+        zs, phis = random_sequence(rng, 3000, 4, 3, drift=0.01)
+        f = RLSPAAFilter(4, 3, lam1=0.98, lam2=1.7, X_theta0=X0)
+        for z, phi in zip(zs, phis, strict=True):
+            f.step(z, phi)
+        X = f.X_theta
+        assert X is not None
+        for M in (f.F, X):
+            np.testing.assert_array_equal(M, M.T)
+            assert np.linalg.eigvalsh(M)[0] >= -1e-10 * np.abs(M).max()
+
+
+def test_anti_windup_keeps_everything_bounded_over_100000_steps() -> None:
+    n, m, T = 5, 2, 100_000
+    g = np.random.default_rng(3)
+    phis = np.zeros((T, n))
+    phis[:, :2] = g.normal(size=(T, 2))
+    phis[:, 4] = 1.0  # features 2 and 3 are never excited
+    true = g.normal(size=(m, n))
+    zs = phis @ true.T + 0.01 * g.normal(size=(T, m))
+    modes: tuple[tuple[AntiWindup, int], ...] = (("regularized", T), ("trace", T // 5))
+    for mode, steps in modes:
+        f = RLSPAAFilter(n, m, lam1=0.99, F0=100.0, var_w=1e-4, anti_windup=mode)
+        peak = 0.0
+        for t in range(steps):
+            f.step(zs[t], phis[t])
+            if t % 1000 == 0 or t == steps - 1:
+                # regularised forgetting keeps F <= F0; bounded trace keeps tr F <= tr F0
+                size = np.linalg.eigvalsh(f.F)[-1] if mode == "regularized" else np.trace(f.F)
+                peak = max(peak, float(size))
+        X = f.X_theta
+        assert X is not None
+        assert np.all(np.isfinite(f.theta)) and np.all(np.isfinite(X))
+        assert peak <= (100.0 if mode == "regularized" else 500.0) * (1 + 1e-9)
+        assert np.abs(X).max() < 1e3
+        np.testing.assert_allclose(f.theta[:, [0, 1, 4]], true[:, [0, 1, 4]], atol=0.01)
+    plain = RLSPAAFilter(n, m, lam1=0.99, F0=100.0, msee="off")
+    with np.errstate(over="ignore", invalid="ignore"):
+        for t in range(80_000):
+            plain.step(zs[t], phis[t])
+    assert not np.all(np.isfinite(plain.F)) or np.abs(plain.F).max() > 1e100
