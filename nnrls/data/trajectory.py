@@ -1,0 +1,224 @@
+"""Trajectories of one joint and sets of them, with splits by trial."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, overload
+
+import numpy as np
+
+from .._validation import FloatArray, check_range
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+__all__ = ["Trajectory", "TrajectorySet"]
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Positions of one joint in one trial.
+
+    Parameters
+    ----------
+    positions : array_like, shape (T, 3)
+        Positions in metres.
+    label : int
+        Action label a (as the network sees it).
+    trial_id : str
+        Unique name of the trial within its data set.
+    fps : float, optional
+        Frame rate; used for the time axis when `timestamps` is None.
+    timestamps : array_like, shape (T,), optional
+        Seconds since the first frame.
+    label_name : str
+        Human-readable action name.
+    subject, joint, source : str
+        Who, which joint, and where the data came from.
+    smoothed : bool
+        Whether the positions have already been through the paper's smoothing filter
+        :math:`p_s(k) = 0.6 p(k-1) + 0.4 p(k)` (the authors' processed files have).
+
+    Examples
+    --------
+    >>> tr = Trajectory(np.zeros((4, 3)), label=1, trial_id="a", fps=2.0)
+    >>> tr.times
+    array([0. , 0.5, 1. , 1.5])
+    """
+
+    positions: FloatArray
+    label: int
+    trial_id: str
+    fps: float | None = None
+    timestamps: FloatArray | None = None
+    label_name: str = ""
+    subject: str = ""
+    joint: str = ""
+    source: str = ""
+    smoothed: bool = False
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        pos = np.array(self.positions, dtype=float)
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValueError(f"positions must have shape (T, 3), got {pos.shape}")
+        if not np.isfinite(pos).all():
+            raise ValueError("positions must be finite (no NaN or inf)")
+        pos.setflags(write=False)
+        object.__setattr__(self, "positions", pos)
+        if self.timestamps is not None:
+            ts = np.array(self.timestamps, dtype=float)
+            if ts.shape != (pos.shape[0],):
+                raise ValueError(f"timestamps must have shape ({pos.shape[0]},), got {ts.shape}")
+            ts.setflags(write=False)
+            object.__setattr__(self, "timestamps", ts)
+        if self.fps is not None:
+            object.__setattr__(self, "fps", check_range("fps", self.fps, 0, np.inf, low_open=True))
+
+    def __len__(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def times(self) -> FloatArray:
+        """Seconds since the first frame (timestamps, or frame index / fps)."""
+        if self.timestamps is not None:
+            return self.timestamps
+        if self.fps is None:
+            return np.arange(len(self), dtype=float)
+        return np.arange(len(self)) / self.fps
+
+    def __repr__(self) -> str:
+        return (
+            f"Trajectory(trial_id={self.trial_id!r}, label={self.label} "
+            f"({self.label_name}), frames={len(self)}, source={self.source!r})"
+        )
+
+
+class TrajectorySet(Sequence[Trajectory]):
+    """An ordered collection of trajectories (a data set or one split of it).
+
+    Examples
+    --------
+    >>> a = Trajectory(np.zeros((5, 3)), 1, "a")
+    >>> b = Trajectory(np.ones((6, 3)), 2, "b")
+    >>> ts = TrajectorySet([a, b], name="toy")
+    >>> len(ts), ts.n_frames, ts.label_counts()
+    (2, 11, {1: 1, 2: 1})
+    """
+
+    def __init__(self, trajectories: Iterable[Trajectory], name: str = "") -> None:
+        self._items: tuple[Trajectory, ...] = tuple(trajectories)
+        for tr in self._items:
+            if not isinstance(tr, Trajectory):
+                raise TypeError(f"TrajectorySet holds Trajectory objects, got {type(tr).__name__}")
+        ids = [tr.trial_id for tr in self._items]
+        if len(set(ids)) != len(ids):
+            dup = [k for k, v in Counter(ids).items() if v > 1]
+            raise ValueError(f"trial ids must be unique, repeated: {dup[:5]}")
+        self.name = name
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    @overload
+    def __getitem__(self, index: int) -> Trajectory: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> TrajectorySet: ...
+
+    def __getitem__(self, index: int | slice) -> Trajectory | TrajectorySet:
+        if isinstance(index, slice):
+            return TrajectorySet(self._items[index], self.name)
+        return self._items[index]
+
+    def __iter__(self) -> Iterator[Trajectory]:
+        return iter(self._items)
+
+    def __add__(self, other: TrajectorySet) -> TrajectorySet:
+        if not isinstance(other, TrajectorySet):
+            return NotImplemented
+        name = self.name if self.name == other.name else f"{self.name}+{other.name}"
+        return TrajectorySet(self._items + other._items, name)
+
+    def __repr__(self) -> str:
+        return (
+            f"TrajectorySet(name={self.name!r}, trials={len(self)}, frames={self.n_frames}, "
+            f"labels={self.label_counts()})"
+        )
+
+    @property
+    def n_frames(self) -> int:
+        """Total number of frames."""
+        return sum(len(tr) for tr in self._items)
+
+    def label_counts(self) -> dict[int, int]:
+        """Number of trials per label, in label order."""
+        return dict(sorted(Counter(tr.label for tr in self._items).items()))
+
+    def select(self, labels: Iterable[int]) -> TrajectorySet:
+        """The trajectories whose label is in `labels`."""
+        keep = set(labels)
+        return TrajectorySet([tr for tr in self._items if tr.label in keep], self.name)
+
+    def to_pandas(self) -> pd.DataFrame:
+        """One row per frame: trial_id, label, label_name, frame, t, x, y, z (metres)."""
+        import pandas as pd
+
+        frames = []
+        for tr in self._items:
+            T = len(tr)
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "trial_id": [tr.trial_id] * T,
+                        "label": np.full(T, tr.label),
+                        "label_name": [tr.label_name] * T,
+                        "frame": np.arange(T),
+                        "t": tr.times,
+                        "x": tr.positions[:, 0],
+                        "y": tr.positions[:, 1],
+                        "z": tr.positions[:, 2],
+                    }
+                )
+            )
+        if not frames:
+            return pd.DataFrame(
+                columns=["trial_id", "label", "label_name", "frame", "t", "x", "y", "z"]
+            )
+        return pd.concat(frames, ignore_index=True)
+
+    def split(
+        self, fraction: float = 0.8, *, seed: int | np.random.Generator = 0, stratify: bool = True
+    ) -> tuple[TrajectorySet, TrajectorySet]:
+        """Split by trial into (train, test), seeded; never splits a trial.
+
+        With `stratify`, each label's trials are split separately: ``round(fraction * n)``
+        go to train, but at least one trial stays on each side when a label has two or
+        more (a label with one trial goes to train). Order within each part is kept.
+
+        Examples
+        --------
+        >>> ts = TrajectorySet([Trajectory(np.zeros((3, 3)), i % 2, str(i)) for i in range(10)])
+        >>> train, test = ts.split(0.8, seed=1)
+        >>> len(train), len(test), test.label_counts()
+        (8, 2, {0: 1, 1: 1})
+        """
+        frac = check_range("fraction", fraction, 0.0, 1.0)
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        groups: dict[int, list[int]] = {}
+        for i, tr in enumerate(self._items):
+            groups.setdefault(tr.label if stratify else 0, []).append(i)
+        train_idx: set[int] = set()
+        for key in sorted(groups):
+            idx = np.array(groups[key])
+            n = len(idx)
+            k = round(frac * n)
+            if n >= 2 and 0.0 < frac < 1.0:
+                k = min(max(k, 1), n - 1)
+            chosen = rng.permutation(idx)[:k]
+            train_idx.update(int(i) for i in chosen)
+        train = [tr for i, tr in enumerate(self._items) if i in train_idx]
+        test = [tr for i, tr in enumerate(self._items) if i not in train_idx]
+        return TrajectorySet(train, self.name), TrajectorySet(test, self.name)
