@@ -1,0 +1,302 @@
+r"""Frozen feature maps :math:`\phi(s)`: the numpy forward pass of a trained network.
+
+The semi-adaptable network splits a trained MLP into frozen hidden layers, which give
+the features :math:`\phi(s) = [h_L(s), 1]`, and a last linear layer
+:math:`\theta` (one row per output) that RLS-PAA adapts online:
+
+.. math::
+
+    \hat x = \theta\, \phi(s) + c(s),
+
+where :math:`c(s)` is an offset that is zero in the paper's configuration (it carries
+the output normalisation and the residual-target extensions of
+:mod:`nnrls.training`). Filtering needs numpy only: torch is never imported here.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import scipy.io
+from numpy.typing import NDArray
+
+from ._validation import FloatArray
+
+__all__ = ["AUTHORS_NETWORKS", "AffineFeatureMap", "FeatureMap", "MLPFeatureMap"]
+
+Activation = Literal["relu", "sigmoid", "tanh"]
+
+#: data set -> (folder, file suffix) of the authors' pretrained weights.
+AUTHORS_NETWORKS = {
+    "kinect": ("Human-Motion-Prediction/data2", ""),
+    "cmu": ("Human-Motion-Prediction/para/param_cmu", "_cmu"),
+    "tv": ("Human-Motion-Prediction/para/para_fake/time_uniform", "_time_uniform"),
+    "ti": ("Human-Motion-Prediction/para/para_fake/axis_uniform", "_axis_uniform"),
+}
+
+
+def _act(name: str, x: FloatArray) -> FloatArray:
+    if name == "relu":
+        return np.maximum(x, 0.0)
+    if name == "sigmoid":
+        out: FloatArray = 0.5 * (1.0 + np.tanh(0.5 * x))
+        return out
+    if name == "tanh":
+        return np.tanh(x)
+    raise ValueError(f"activation must be 'relu', 'sigmoid' or 'tanh', got {name!r}")
+
+
+class FeatureMap:
+    """Interface of a feature map: ``phi``, ``offset``, ``initial_theta``, ``forward``."""
+
+    n_inputs: int
+    n_features: int
+    n_outputs: int
+
+    def _check(self, s: Any) -> tuple[FloatArray, bool]:
+        arr = np.asarray(s, dtype=float)
+        single = arr.ndim == 1
+        arr2 = arr[None, :] if single else arr
+        if arr2.ndim != 2 or arr2.shape[1] != self.n_inputs:
+            raise ValueError(
+                f"s must have shape ({self.n_inputs},) or (batch, {self.n_inputs}), "
+                f"got {arr.shape}"
+            )
+        if not np.isfinite(arr2).all():
+            raise ValueError("s must be finite (no NaN or inf)")
+        return arr2, single
+
+    def _features(self, s: FloatArray) -> FloatArray:
+        raise NotImplementedError
+
+    def _offset(self, s: FloatArray) -> FloatArray:
+        return np.zeros((s.shape[0], self.n_outputs))
+
+    def phi(self, s: Any) -> FloatArray:
+        """Features of one input (n_inputs,) -> (n_features,), or of a batch (B, ...)."""
+        arr, single = self._check(s)
+        out = self._features(arr)
+        return out[0] if single else out
+
+    def offset(self, s: Any) -> FloatArray:
+        """The offset c(s) added to ``theta @ phi(s)`` (zeros in the paper's setting)."""
+        arr, single = self._check(s)
+        out = self._offset(arr)
+        return out[0] if single else out
+
+    def initial_theta(self) -> FloatArray:
+        """The offline last layer, (n_outputs, n_features)."""
+        raise NotImplementedError
+
+    def forward(self, s: Any, theta: FloatArray | None = None) -> FloatArray:
+        """The network's output ``theta @ phi(s) + c(s)`` (offline theta by default)."""
+        th = self.initial_theta() if theta is None else theta
+        arr, single = self._check(s)
+        out: FloatArray = self._features(arr) @ th.T + self._offset(arr)
+        return out[0] if single else out
+
+
+@dataclass
+class MLPFeatureMap(FeatureMap):
+    """The frozen hidden layers of an MLP and its offline last layer.
+
+    Parameters
+    ----------
+    hidden : sequence of (W, b)
+        Hidden layers, ``h = act(h_prev @ W + b)`` with W of shape (in, out).
+    last : (W, b)
+        The output layer, W (n_hidden, n_outputs), b (n_outputs,).
+    activation : {"relu", "sigmoid", "tanh"}
+    input_mean, input_scale : array_like, optional
+        Inputs are standardised as ``(s - mean) / scale`` before the first layer.
+    output_mean, output_scale : array_like, optional
+        Outputs are ``scale * y + mean`` (folded into theta and the offset).
+    residual : bool
+        Targets are offsets from the last observed position (``n_past`` needed).
+    n_past : int
+        History length N (used by ``residual``).
+    meta : dict
+        Free-form metadata (architecture, data set, training configuration, ...).
+
+    Examples
+    --------
+    >>> W1, b1 = np.eye(2), np.zeros(2)
+    >>> fmap = MLPFeatureMap([(W1, b1)], (np.ones((2, 1)), np.zeros(1)))
+    >>> fmap.phi([1.0, -2.0])
+    array([1., 0., 1.])
+    >>> fmap.forward([1.0, -2.0])
+    array([1.])
+    """
+
+    hidden: Sequence[tuple[FloatArray, FloatArray]]
+    last: tuple[FloatArray, FloatArray]
+    activation: Activation = "relu"
+    input_mean: FloatArray | None = None
+    input_scale: FloatArray | None = None
+    output_mean: FloatArray | None = None
+    output_scale: FloatArray | None = None
+    residual: bool = False
+    n_past: int = 3
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.hidden = [
+            (np.asarray(W, dtype=float), np.asarray(b, dtype=float).ravel())
+            for W, b in self.hidden
+        ]
+        W, b = self.last
+        self.last = (np.asarray(W, dtype=float), np.asarray(b, dtype=float).ravel())
+        prev = self.hidden[0][0].shape[0] if self.hidden else self.last[0].shape[0]
+        self.n_inputs = prev
+        for i, (Wh, bh) in enumerate(self.hidden):
+            if Wh.shape[0] != prev or bh.shape != (Wh.shape[1],):
+                raise ValueError(f"hidden layer {i}: W {Wh.shape} and b {bh.shape} do not chain")
+            prev = Wh.shape[1]
+        if self.last[0].shape[0] != prev or self.last[1].shape != (self.last[0].shape[1],):
+            raise ValueError(f"last layer W {self.last[0].shape} does not follow width {prev}")
+        self.n_features = prev + 1
+        self.n_outputs = self.last[0].shape[1]
+        _act(self.activation, np.zeros(1))
+        if self.residual and self.n_outputs % 3:
+            raise ValueError("residual targets need 3M outputs")
+
+    def _features(self, s: FloatArray) -> FloatArray:
+        h = s
+        if self.input_mean is not None:
+            h = h - self.input_mean
+        if self.input_scale is not None:
+            h = h / self.input_scale
+        for W, b in self.hidden:
+            h = _act(self.activation, h @ W + b)
+        return np.column_stack([h, np.ones(h.shape[0])])
+
+    def _offset(self, s: FloatArray) -> FloatArray:
+        out = np.zeros((s.shape[0], self.n_outputs))
+        if self.output_mean is not None:
+            out += self.output_mean
+        if self.residual:
+            last = s[:, 3 * (self.n_past - 1) : 3 * self.n_past]
+            out += np.tile(last, self.n_outputs // 3)
+        return out
+
+    def initial_theta(self) -> FloatArray:
+        """``[W; b]^T`` of the output layer, scaled back to output units."""
+        W, b = self.last
+        theta = np.column_stack([W.T, b])
+        if self.output_scale is not None:
+            theta = theta * np.asarray(self.output_scale, dtype=float)[:, None]
+        return theta
+
+    def dead_units(self, S: Any) -> NDArray[np.intp]:
+        """Indices of last-hidden-layer units that are zero on every row of S."""
+        phi = self.phi(S)
+        return np.flatnonzero(np.all(phi[:, :-1] == 0.0, axis=0))
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | Path) -> Path:
+        """Write one ``.npz`` file: the arrays and a JSON string of metadata."""
+        arrays: dict[str, Any] = {}
+        for i, (W, b) in enumerate(self.hidden):
+            arrays[f"hidden{i}_W"], arrays[f"hidden{i}_b"] = W, b
+        arrays["last_W"], arrays["last_b"] = self.last
+        for name in ("input_mean", "input_scale", "output_mean", "output_scale"):
+            value = getattr(self, name)
+            if value is not None:
+                arrays[name] = np.asarray(value, dtype=float)
+        header = {
+            "format": "nnrls-mlp-1",
+            "n_hidden_layers": len(self.hidden),
+            "activation": self.activation,
+            "residual": self.residual,
+            "n_past": self.n_past,
+            "meta": self.meta,
+        }
+        arrays["header"] = np.array(json.dumps(header))
+        p = Path(path)
+        if p.suffix != ".npz":
+            p = p.with_suffix(".npz")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(p, **arrays)
+        return p
+
+    @classmethod
+    def load(cls, path: str | Path) -> MLPFeatureMap:
+        """Read a file written by :meth:`save` (no torch needed)."""
+        with np.load(Path(path), allow_pickle=False) as z:
+            header = json.loads(str(z["header"]))
+            if header.get("format") != "nnrls-mlp-1":
+                raise ValueError(f"{path} is not an nnrls network file")
+            hidden = [
+                (z[f"hidden{i}_W"], z[f"hidden{i}_b"]) for i in range(header["n_hidden_layers"])
+            ]
+            opt = {
+                k: (z[k] if k in z.files else None)
+                for k in ("input_mean", "input_scale", "output_mean", "output_scale")
+            }
+            return cls(
+                hidden,
+                (z["last_W"], z["last_b"]),
+                header["activation"],
+                **opt,
+                residual=header["residual"],
+                n_past=header["n_past"],
+                meta=header["meta"],
+            )
+
+    @classmethod
+    def from_authors(cls, name: str) -> MLPFeatureMap:
+        """The authors' pretrained network for "kinect", "cmu", "tv" or "ti".
+
+        Forward pass ``h1 = relu(s W1 + b1)``, ``h2 = relu(h1 W2 + b2)``,
+        ``y = h2 W3 + b3`` (float32 weights, evaluated in float64).
+        """
+        from .data.directory import find_file
+
+        if name not in AUTHORS_NETWORKS:
+            raise ValueError(f"name must be one of {sorted(AUTHORS_NETWORKS)}, got {name!r}")
+        folder, suffix = AUTHORS_NETWORKS[name]
+
+        def get(var: str) -> FloatArray:
+            mat = scipy.io.loadmat(find_file(f"{folder}/{var}{suffix}.mat"))
+            return np.asarray(mat[var], dtype=float)
+
+        hidden = [(get("weights1"), get("biases1")), (get("weights2"), get("biases2"))]
+        return cls(
+            hidden,
+            (get("weights3"), get("biases3")),
+            "relu",
+            meta={"source": f"authors' pretrained network ({name})", "dataset": name},
+        )
+
+
+class AffineFeatureMap(FeatureMap):
+    r"""Features that are the input itself, :math:`\phi(s) = [s, 1]` (or s if it ends in 1).
+
+    For linear-in-input models: RLS-PAA on this map is an adaptive linear predictor.
+
+    Examples
+    --------
+    >>> fm = AffineFeatureMap(n_inputs=2, n_outputs=1)
+    >>> fm.phi([3.0, 4.0])
+    array([3., 4., 1.])
+    """
+
+    def __init__(self, n_inputs: int, n_outputs: int, *, append_one: bool = True) -> None:
+        self.n_inputs = n_inputs
+        self.n_outputs = n_outputs
+        self.append_one = append_one
+        self.n_features = n_inputs + (1 if append_one else 0)
+
+    def _features(self, s: FloatArray) -> FloatArray:
+        if self.append_one:
+            return np.column_stack([s, np.ones(s.shape[0])])
+        return s.copy()
+
+    def initial_theta(self) -> FloatArray:
+        """Zeros: a linear model learnt entirely online."""
+        return np.zeros((self.n_outputs, self.n_features))

@@ -1,0 +1,262 @@
+"""Offline training of the networks (PyTorch, the ``train`` extra) and their export.
+
+The paper's network: input 3N + 2, two ReLU hidden layers of 40, a linear output of 3M,
+L2 loss, Adam with learning rate 1e-3, 100 epochs, batches of 50. The identifier
+baseline's network: one sigmoid hidden layer of 40. :func:`train` returns a
+:class:`TrainedModel` whose :attr:`~TrainedModel.feature_map` is a numpy
+:class:`~nnrls.features.MLPFeatureMap`, so that filtering never imports torch.
+
+Extensions, off in the paper configuration: standardised inputs and outputs
+(``normalize``) and residual targets (``residual``: forecast offsets from the last
+observed position). Both are folded into the exported feature map's theta and offset.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from tqdm import tqdm
+
+from . import __version__
+from ._validation import FloatArray, check_int, check_range
+from .data.directory import cache_dir
+from .features import MLPFeatureMap
+
+__all__ = [
+    "IDENTIFIER_CONFIG",
+    "PAPER_CONFIG",
+    "TrainConfig",
+    "TrainedModel",
+    "build_torch_model",
+    "train",
+    "train_cached",
+]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training configuration; the defaults are the paper's."""
+
+    hidden: tuple[int, ...] = (40, 40)
+    activation: Literal["relu", "sigmoid", "tanh"] = "relu"
+    epochs: int = 100
+    batch_size: int = 50
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    seed: int = 0
+    validation_fraction: float = 0.0
+    normalize: bool = False
+    residual: bool = False
+    n_past: int = 3
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        check_int("epochs", self.epochs)
+        check_int("batch_size", self.batch_size)
+        check_range("lr", self.lr, 0.0, np.inf, low_open=True, high_open=True)
+        check_range("validation_fraction", self.validation_fraction, 0.0, 1.0, high_open=True)
+        for h in self.hidden:
+            check_int("hidden", h)
+
+    def key(self) -> dict[str, Any]:
+        """The fields that change the result (``progress`` does not)."""
+        d = asdict(self)
+        d.pop("progress")
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+PAPER_CONFIG = TrainConfig()
+IDENTIFIER_CONFIG = TrainConfig(hidden=(40,), activation="sigmoid")
+
+
+@dataclass
+class TrainedModel:
+    """The result of :func:`train`."""
+
+    feature_map: MLPFeatureMap
+    config: TrainConfig
+    loss_history: list[float]
+    val_history: list[float] = field(default_factory=list)
+    train_seconds: float = 0.0
+
+
+def build_torch_model(n_inputs: int, n_outputs: int, config: TrainConfig) -> Any:
+    """The torch ``nn.Sequential`` of a configuration."""
+    import torch
+    from torch import nn
+
+    act = {"relu": nn.ReLU, "sigmoid": nn.Sigmoid, "tanh": nn.Tanh}[config.activation]
+    layers: list[Any] = []
+    prev = n_inputs
+    for width in config.hidden:
+        layers += [nn.Linear(prev, width), act()]
+        prev = width
+    layers.append(nn.Linear(prev, n_outputs))
+    return nn.Sequential(*layers).to(torch.float64)
+
+
+def _export(
+    model: Any, config: TrainConfig, norm: dict[str, FloatArray | None], meta: dict[str, Any]
+) -> MLPFeatureMap:
+    linears = [m for m in model if hasattr(m, "weight")]
+    arrays = [
+        (m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy())
+        for m in linears
+    ]
+    return MLPFeatureMap(
+        arrays[:-1],
+        arrays[-1],
+        config.activation,
+        input_mean=norm["in_mean"],
+        input_scale=norm["in_scale"],
+        output_mean=norm["out_mean"],
+        output_scale=norm["out_scale"],
+        residual=config.residual,
+        n_past=config.n_past,
+        meta=meta,
+    )
+
+
+def train(
+    S: Any, X: Any, config: TrainConfig = PAPER_CONFIG, *, meta: dict[str, Any] | None = None
+) -> TrainedModel:
+    """Train a network on windows ``S`` (rows, 3N+2) -> ``X`` (rows, 3M), seeded.
+
+    Deterministic on the CPU for a given seed (torch's deterministic algorithms, a
+    seeded shuffle). Interrupting (Ctrl-C) raises KeyboardInterrupt after the current
+    batch, leaving nothing half-written.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> S = np.column_stack([rng.normal(size=(200, 2)), np.ones(200)])
+    >>> X = S[:, :1] - S[:, 1:2]
+    >>> cfg = TrainConfig(hidden=(8,), epochs=20, progress=False)
+    >>> model = train(S, X, cfg)
+    >>> model.loss_history[-1] < model.loss_history[0]
+    True
+    """
+    import torch
+
+    S = np.asarray(S, dtype=float)
+    X = np.asarray(X, dtype=float)
+    if S.ndim != 2 or X.ndim != 2 or S.shape[0] != X.shape[0]:
+        raise ValueError(
+            f"S and X must be (rows, n_in) and (rows, n_out), got {S.shape}, {X.shape}"
+        )
+    if not (np.isfinite(S).all() and np.isfinite(X).all()):
+        raise ValueError("S and X must be finite")
+    torch.manual_seed(config.seed)
+    torch.use_deterministic_algorithms(True)
+    rng = np.random.default_rng(config.seed)
+    Y = X.copy()
+    if config.residual:
+        last = S[:, 3 * (config.n_past - 1) : 3 * config.n_past]
+        Y = Y - np.tile(last, X.shape[1] // 3)
+    norm: dict[str, FloatArray | None] = dict.fromkeys(
+        ("in_mean", "in_scale", "out_mean", "out_scale")
+    )
+    Sn, Yn = S, Y
+    if config.normalize:
+        sd = S.std(axis=0)
+        norm["in_mean"] = S.mean(axis=0)
+        norm["in_scale"] = np.where(sd > 0, sd, 1.0)
+        norm["out_mean"] = Y.mean(axis=0)
+        norm["out_scale"] = np.where(Y.std(axis=0) > 0, Y.std(axis=0), 1.0)
+        Sn = (S - norm["in_mean"]) / norm["in_scale"]
+        Yn = (Y - norm["out_mean"]) / norm["out_scale"]
+    order = rng.permutation(S.shape[0])
+    n_val = round(config.validation_fraction * S.shape[0])
+    val_idx, tr_idx = order[:n_val], order[n_val:]
+    St = torch.from_numpy(Sn[tr_idx])
+    Yt = torch.from_numpy(Yn[tr_idx])
+    Sv = torch.from_numpy(Sn[val_idx])
+    Yv = torch.from_numpy(Yn[val_idx])
+    model = build_torch_model(S.shape[1], X.shape[1], config)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    loss_fn = torch.nn.MSELoss()
+    gen = torch.Generator().manual_seed(config.seed)
+    losses: list[float] = []
+    vals: list[float] = []
+    t0 = time.perf_counter()
+    bar = tqdm(range(config.epochs), desc="train", unit="epoch", disable=not config.progress)
+    for _ in bar:
+        perm = torch.randperm(St.shape[0], generator=gen)
+        total = 0.0
+        for start in range(0, St.shape[0], config.batch_size):
+            idx = perm[start : start + config.batch_size]
+            opt.zero_grad()
+            loss = loss_fn(model(St[idx]), Yt[idx])
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * idx.shape[0]
+        losses.append(total / St.shape[0])
+        if n_val:
+            with torch.no_grad():
+                vals.append(float(loss_fn(model(Sv), Yv)))
+        bar.set_postfix(loss=f"{losses[-1]:.3g}")
+    seconds = time.perf_counter() - t0
+    info = {
+        "architecture": {
+            "hidden": list(config.hidden),
+            "activation": config.activation,
+            "n_inputs": S.shape[1],
+            "n_outputs": X.shape[1],
+        },
+        "training": config.key(),
+        "final_loss": losses[-1],
+        "train_seconds": seconds,
+        "rows": int(S.shape[0]),
+        "nnrls_version": __version__,
+        **(meta or {}),
+    }
+    return TrainedModel(_export(model, config, norm, info), config, losses, vals, seconds)
+
+
+def _data_hash(S: FloatArray, X: FloatArray) -> str:
+    h = hashlib.sha256()
+    for a in (S, X):
+        arr = np.ascontiguousarray(a, dtype=np.float64)
+        h.update(str(arr.shape).encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def train_cached(
+    S: Any,
+    X: Any,
+    config: TrainConfig = PAPER_CONFIG,
+    *,
+    name: str = "model",
+    cache: Path | None = None,
+    meta: dict[str, Any] | None = None,
+) -> tuple[MLPFeatureMap, bool]:
+    """Train once per (configuration, data, version); later calls load the saved file.
+
+    Returns ``(feature_map, loaded_from_cache)``. Files live in
+    ``cache_dir()/models`` (``$NNRLS_CACHE``), keyed by a SHA-256 of the configuration,
+    the windows and the package version.
+    """
+    S = np.asarray(S, dtype=float)
+    X = np.asarray(X, dtype=float)
+    key = hashlib.sha256(
+        json.dumps(
+            {"config": config.key(), "data": _data_hash(S, X), "v": __version__}, sort_keys=True
+        ).encode()
+    ).hexdigest()[:20]
+    folder = cache if cache is not None else cache_dir() / "models"
+    path = folder / f"{name}-{key}.npz"
+    if path.is_file():
+        return MLPFeatureMap.load(path), True
+    model = train(S, X, config, meta={"name": name, "cache_key": key, **(meta or {})})
+    tmp = folder / f".{name}-{key}.tmp.npz"
+    model.feature_map.save(tmp)
+    tmp.replace(path)
+    return model.feature_map, False
