@@ -286,11 +286,25 @@ class AffineFeatureMap(FeatureMap):
     array([3., 4., 1.])
     """
 
-    def __init__(self, n_inputs: int, n_outputs: int, *, append_one: bool = True) -> None:
+    def __init__(
+        self, n_inputs: int, n_outputs: int, *, append_one: bool = True, theta: Any = None
+    ) -> None:
         self.n_inputs = n_inputs
         self.n_outputs = n_outputs
         self.append_one = append_one
         self.n_features = n_inputs + (1 if append_one else 0)
+        shape = (n_outputs, self.n_features)
+        self.theta = np.zeros(shape) if theta is None else np.array(theta, dtype=float)
+        if self.theta.shape != shape:
+            raise ValueError(f"theta must have shape {shape}, got {self.theta.shape}")
+
+    def fit(self, S: Any, X: Any, ridge: float = 1e-8) -> AffineFeatureMap:
+        """Set theta to the (ridge-regularised) least-squares fit of X on the features."""
+        Phi = self.phi(S)
+        Xa = np.asarray(X, dtype=float)
+        A = Phi.T @ Phi + ridge * len(Phi) * np.eye(self.n_features)
+        self.theta = np.linalg.solve(A, Phi.T @ Xa).T
+        return self
 
     def _features(self, s: FloatArray) -> FloatArray:
         if self.append_one:
@@ -298,5 +312,5 @@ class AffineFeatureMap(FeatureMap):
         return s.copy()
 
     def initial_theta(self) -> FloatArray:
-        """Zeros: a linear model learnt entirely online."""
-        return np.zeros((self.n_outputs, self.n_features))
+        """The linear layer: zeros unless set or fitted (:meth:`fit`)."""
+        return self.theta.copy()

@@ -1,0 +1,235 @@
+"""Particle-filter baselines: constant velocity, or the frozen network as the transition.
+
+``motion="cv"``
+    Particle state [position, velocity] (6-D), the constant-velocity model of
+    :class:`~nnrls.filters.KalmanPredictor` (process noise q, measurement noise r,
+    fitted as for the Kalman filter). The M-step forecast propagates the particle
+    mean and covariance through the linear model (exact for it, no sampling).
+``motion="network"``
+    Particle state: the last N positions; transition: the network's one-step forecast
+    plus isotropic noise of variance q (fitted on the training windows' one-step
+    residuals); the M-step forecast propagates the particles by sampling, with a
+    random stream derived from the seed and the time, so that forecasting leaves the
+    filter's own stream untouched.
+
+Particles are moved by the optimal proposal p(x_k | x_{k-1}, z_k) and weighted by the
+predictive likelihood p(z_k | x_{k-1}) (both Gaussian here; Doucet, Godsill and Andrieu
+2000), which keeps the filter alive when the measurement noise is small. Systematic
+resampling (filterpy's algorithm, :func:`systematic_resample`, with an explicit
+generator) when the effective sample size falls below half the particles, followed by
+roughening (a jitter of ``roughening`` times the particles' range times n^(-1/d);
+Gordon, Salmond and Smith 1993). Every random draw comes from an explicit seed.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from .._validation import FloatArray, check_int
+from ..features import FeatureMap
+from .kalman import KalmanPredictor, kinematic_model
+from .predictor import Predictor
+
+__all__ = ["ParticlePredictor", "systematic_resample"]
+
+
+def systematic_resample(weights: FloatArray, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling, the algorithm of :func:`filterpy.monte_carlo.systematic_resample`.
+
+    filterpy's function draws its offset from numpy's global random state; this one
+    takes the offset from `rng`, so that a seeded filter is reproducible. Given the same
+    offset both return the same indices (tested).
+    """
+    n = len(weights)
+    positions = (rng.random() + np.arange(n)) / n
+    cumulative = np.cumsum(weights)
+    idx = np.searchsorted(cumulative, positions, side="right")
+    return np.minimum(idx, n - 1)
+
+
+class ParticlePredictor(Predictor):
+    """A bootstrap particle filter forecasting the next M positions.
+
+    Examples
+    --------
+    >>> pf = ParticlePredictor(n_particles=200, q=1e-6, r=1e-6, seed=1)
+    >>> line = np.arange(12)[:, None] * np.array([[0.01, 0.0, 0.0]])
+    >>> res = pf.run_trial(line, label=1)
+    >>> bool(np.abs(res.errors).max() < 0.01)
+    True
+    """
+
+    adaptive = False
+
+    def __init__(
+        self,
+        *,
+        motion: Literal["cv", "network"] = "cv",
+        feature_map: FeatureMap | None = None,
+        n_particles: int = 1000,
+        n_past: int = 3,
+        horizon: int = 3,
+        q: float = 1e-5,
+        r: float = 1e-6,
+        seed: int = 0,
+        roughening: float = 0.2,
+    ) -> None:
+        super().__init__(n_past, horizon)
+        self.roughening = float(roughening)
+        if motion not in ("cv", "network"):
+            raise ValueError(f"motion must be 'cv' or 'network', got {motion!r}")
+        if motion == "network" and feature_map is None:
+            raise ValueError("motion='network' needs a feature_map")
+        self.motion = motion
+        self.feature_map = feature_map
+        self.n_particles = check_int("n_particles", n_particles, 2)
+        self.q, self.r = float(q), float(r)
+        self.seed = int(seed)
+        self.name = "particle-cv" if motion == "cv" else "particle-nn"
+        self._trial = -1
+        self.rng = np.random.default_rng(self.seed)
+        self.particles: FloatArray | None = None
+        self.weights: FloatArray | None = None
+
+    def fit(self, train: Any) -> ParticlePredictor:
+        """Noise levels: q and r of a fitted CV Kalman filter, or the network's residuals."""
+        kf = KalmanPredictor("cv", n_past=self.n_past, horizon=self.horizon).fit(train)
+        self.r = kf.r
+        if self.motion == "cv" or self.feature_map is None:
+            self.q = kf.q
+        else:
+            from ..data.windows import make_windows
+
+            w = make_windows(train, self.n_past, self.horizon, smooth=False)
+            res = w.X[:, :3] - self.feature_map.forward(w.S)[:, :3]
+            self.q = max(float(np.mean(res**2)) - self.r, 1e-12)
+        return self
+
+    def _start(self) -> None:
+        self._trial += 1
+        self.rng = np.random.default_rng([self.seed, self._trial])
+        self.particles = None
+        self.weights = None
+
+    # ------------------------------------------------------------------ dynamics
+    def _transition(self, X: FloatArray, rng: np.random.Generator) -> FloatArray:
+        n = X.shape[0]
+        if self.motion == "cv":
+            # white acceleration a ~ N(0, q) per axis: dp = v + a / 2, dv = a, which is
+            # the covariance Q_discrete_white_noise(dim=2, dt=1, var=q)
+            acc = rng.normal(scale=np.sqrt(self.q), size=(n, 3))
+            out = X.copy()
+            out[:, [0, 2, 4]] += X[:, [1, 3, 5]] + 0.5 * acc
+            out[:, [1, 3, 5]] += acc
+            return out
+        if self.feature_map is None:  # pragma: no cover - checked in __init__
+            raise ValueError("no feature map")
+        S = np.column_stack([X, np.full(n, float(self._label)), np.ones(n)])
+        nxt = self.feature_map.forward(S)[:, :3] + rng.normal(scale=np.sqrt(self.q), size=(n, 3))
+        return np.column_stack([X[:, 3:], nxt])
+
+    def _propose(
+        self, X: FloatArray, z: FloatArray, rng: np.random.Generator
+    ) -> tuple[FloatArray, FloatArray]:
+        """Sample the optimal proposal p(x_k | x_{k-1}, z_k); return log p(z_k | x_{k-1}).
+
+        Both motion models have Gaussian noise entering linearly, so the proposal is
+        Gaussian (Doucet, Godsill and Andrieu, 2000): with prior mean g(x_{k-1}) and
+        noise covariance Q, ``K = Q H^T (H Q H^T + R)^-1``.
+        """
+        n = X.shape[0]
+        r = self.r
+        if self.motion == "cv":
+            F, Q, H, R = kinematic_model(1, self.q, r)
+            mean = X @ F.T
+            S = H @ Q @ H.T + R
+            K = Q @ H.T @ np.linalg.inv(S)
+            post = (np.eye(6) - K @ H) @ Q
+            vals, vecs = np.linalg.eigh(0.5 * (post + post.T))
+            root = vecs * np.sqrt(np.clip(vals, 0.0, None))
+            innov = z - mean @ H.T
+            new = mean + innov @ K.T + rng.normal(size=(n, 6)) @ root.T
+            s2 = float(S[0, 0])
+        else:
+            if self.feature_map is None:  # pragma: no cover - checked in __init__
+                raise ValueError("no feature map")
+            S_in = np.column_stack([X, np.full(n, float(self._label)), np.ones(n)])
+            g = self.feature_map.forward(S_in)[:, :3]
+            q = self.q
+            innov = z - g
+            pos = g + innov * (q / (q + r)) + rng.normal(size=(n, 3)) * np.sqrt(q * r / (q + r))
+            new = np.column_stack([X[:, 3:], pos])
+            s2 = q + r
+        loglik = -0.5 * np.sum(innov**2, axis=1) / s2
+        return new, loglik
+
+    def _position(self, X: FloatArray) -> FloatArray:
+        if self.motion == "cv":
+            return X[:, [0, 2, 4]]
+        return X[:, -3:]
+
+    def _observed(self) -> None:
+        z = self._hist[-1]
+        n = self.n_particles
+        X: FloatArray
+        if self.particles is None:
+            if self.motion == "cv":
+                X = np.zeros((n, 6))
+                X[:, [0, 2, 4]] = z + self.rng.normal(scale=np.sqrt(self.r), size=(n, 3))
+                X[:, [1, 3, 5]] = self.rng.normal(scale=np.sqrt(self.q) * 10, size=(n, 3))
+            else:
+                if len(self._hist) < self.n_past:
+                    return
+                win = np.concatenate(self._hist[-self.n_past :])
+                X = win + self.rng.normal(scale=np.sqrt(self.r), size=(n, win.size))
+            self.particles, self.weights = X, np.full(n, 1.0 / n)
+            return
+        if self.weights is None:  # pragma: no cover - set together with particles
+            raise ValueError("no weights")
+        X, loglik = self._propose(self.particles, z, self.rng)
+        logw = np.log(self.weights) + loglik
+        w = np.exp(logw - logw.max())
+        w /= w.sum()
+        if 1.0 / np.sum(w**2) < n / 2:
+            idx = systematic_resample(w, self.rng)
+            X, w = X[idx], np.full(n, 1.0 / n)
+            # roughening (Gordon, Salmond and Smith, 1993): jitter of K E n^(-1/d),
+            # E the particles' range per dimension, against sample impoverishment
+            spread = np.ptp(X, axis=0) * self.roughening * n ** (-1.0 / X.shape[1])
+            X = X + self.rng.normal(size=X.shape) * spread
+        self.particles, self.weights = X, w
+
+    @property
+    def ready(self) -> bool:
+        return len(self._hist) >= self.n_past and self.particles is not None
+
+    def _forecast(self) -> tuple[FloatArray, FloatArray]:
+        if self.particles is None or self.weights is None:  # pragma: no cover - ready
+            raise ValueError("no particles")
+        X, w = self.particles, self.weights
+        M = self.horizon
+        if self.motion == "cv":
+            F, Q, H, R = kinematic_model(1, self.q, self.r)
+            mu = w @ X
+            D = X - mu
+            P = (D * w[:, None]).T @ D
+            kp = KalmanPredictor("cv", n_past=self.n_past, horizon=M, q=self.q, r=self.r)
+            from filterpy.kalman import KalmanFilter
+
+            kf = KalmanFilter(dim_x=6, dim_z=3)
+            kf.F, kf.Q, kf.H, kf.R, kf.x, kf.P = F, Q, H, R, mu, P
+            kp.kf = kf
+            return kp._forecast()
+        rng = np.random.default_rng([self.seed, self._trial, self.k, 1])
+        idx = rng.choice(len(w), size=len(w), p=w)
+        cur = X[idx]
+        paths = []
+        for _ in range(M):
+            cur = self._transition(cur, rng)
+            paths.append(self._position(cur))
+        Y = np.concatenate(paths, axis=1) + rng.normal(scale=np.sqrt(self.r), size=(len(w), 3 * M))
+        mean = Y.mean(axis=0)
+        cov = np.cov(Y, rowvar=False)
+        return mean, 0.5 * (cov + cov.T)

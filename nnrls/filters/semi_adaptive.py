@@ -1,0 +1,251 @@
+r"""The semi-adaptable network: a frozen feature map with an RLS-PAA last layer.
+
+.. math::
+
+    \hat x(k+1|k) = \theta_k\,\phi(s_k) + c(s_k), \qquad
+    X_{xx}(k+1|k) = \Phi_k X_{\tilde\theta\tilde\theta}(k) \Phi_k^T + W .
+
+Modes
+-----
+``joint`` (the paper)
+    One :class:`~nnrls.filters.RLSPAAFilter` for all 3M outputs. Causally, the pair
+    :math:`(s_j, x(j+1))` is used once its whole target is known, at time j + M.
+``per_horizon``
+    One filter (and gain) per horizon h, each adapted with :math:`p(j+h)` as soon as it
+    exists, at time j + h. The forecast covariance is block diagonal (cross-horizon
+    terms are not modelled).
+
+Measurement noise
+-----------------
+``var_w`` fixed (the paper; default: the offline network's residual covariance on the
+training windows, see :meth:`SemiAdaptivePredictor.fit`), or ``noise="adaptive"``:
+covariance matching (Mehra, 1972) with exponential forgetting ``noise_forgetting``,
+:math:`\hat W = \mathrm{psd}(\overline{y y^T} - \overline{\Phi X \Phi^T})`, per horizon.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from .._validation import FloatArray, as_covariance, check_range
+from ..features import AffineFeatureMap, FeatureMap
+from .predictor import Predictor, residual_covariance
+from .rls_paa import RLSPAAFilter
+
+__all__ = ["AdaptiveLinearPredictor", "SemiAdaptivePredictor"]
+
+Mode = Literal["joint", "per_horizon"]
+
+
+def _psd_floor(C: FloatArray, floor: float) -> FloatArray:
+    vals, vecs = np.linalg.eigh(0.5 * (C + C.T))
+    out: FloatArray = (vecs * np.maximum(vals, floor)) @ vecs.T
+    return 0.5 * (out + out.T)
+
+
+class SemiAdaptivePredictor(Predictor):
+    """A feature map with its last layer adapted online by RLS-PAA, with MSEE.
+
+    Parameters
+    ----------
+    feature_map : FeatureMap
+        Frozen features and the offline last layer (``initial_theta``).
+    n_past, horizon : int
+    mode : {"joint", "per_horizon"}
+    lam1, lam2, F0, window, anti_windup, msee
+        Passed to :class:`~nnrls.filters.RLSPAAFilter` (paper: 0.998, 1, 1000, 10).
+    var_w : float or array_like, optional
+        Fixed noise W (3M x 3M). Default: set by :meth:`fit` from the training residuals.
+    noise : {"fixed", "adaptive"}
+        Keep W fixed, or estimate it online by covariance matching.
+    noise_forgetting : float
+        Forgetting factor of the online noise estimate.
+    reset : {"trial", "keep"}
+        Reset theta, F and the MSEE to their initial values at each trial, or keep
+        adapting across trials.
+
+    Examples
+    --------
+    >>> fm = AffineFeatureMap(11, 9, append_one=False)
+    >>> pred = SemiAdaptivePredictor(fm, var_w=1e-4, F0=10.0)
+    >>> t = np.arange(20)[:, None] * 0.01
+    >>> res = pred.run_trial(np.hstack([t, 2 * t, 0 * t]), label=1)
+    >>> res.means.shape, res.covs.shape
+    ((15, 9), (15, 9, 9))
+    """
+
+    name = "rls-paa"
+    adaptive = True
+
+    def __init__(
+        self,
+        feature_map: FeatureMap,
+        *,
+        n_past: int = 3,
+        horizon: int = 3,
+        mode: Mode = "joint",
+        lam1: float = 0.998,
+        lam2: float = 1.0,
+        F0: Any = 1000.0,
+        window: int = 10,
+        var_w: Any = None,
+        noise: Literal["fixed", "adaptive"] = "fixed",
+        noise_forgetting: float = 0.98,
+        noise_floor: float = 1e-8,
+        reset: Literal["trial", "keep"] = "trial",
+        anti_windup: Literal["regularized", "trace"] | None = None,
+        msee: Literal["structured", "dense", "off"] = "structured",
+        name: str | None = None,
+    ) -> None:
+        super().__init__(n_past, horizon)
+        if feature_map.n_outputs != 3 * horizon:
+            raise ValueError(
+                f"feature_map has {feature_map.n_outputs} outputs, horizon {horizon} needs "
+                f"{3 * horizon}"
+            )
+        if mode not in ("joint", "per_horizon"):
+            raise ValueError(f"mode must be 'joint' or 'per_horizon', got {mode!r}")
+        if noise not in ("fixed", "adaptive"):
+            raise ValueError(f"noise must be 'fixed' or 'adaptive', got {noise!r}")
+        if reset not in ("trial", "keep"):
+            raise ValueError(f"reset must be 'trial' or 'keep', got {reset!r}")
+        self.feature_map = feature_map
+        self.mode: Mode = mode
+        self.noise = noise
+        self.noise_forgetting = check_range("noise_forgetting", noise_forgetting, 0.0, 1.0)
+        self.noise_floor = float(noise_floor)
+        self.reset = reset
+        self.filter_kwargs: dict[str, Any] = {
+            "lam1": lam1,
+            "lam2": lam2,
+            "F0": F0,
+            "window": window,
+            "anti_windup": anti_windup,
+            "msee": msee,
+        }
+        if name is not None:
+            self.name = name
+        self.W0: FloatArray | None = (
+            None if var_w is None else as_covariance("var_w", var_w, 3 * horizon)
+        )
+        self.filters: list[RLSPAAFilter] = []
+        self._pending: dict[int, tuple[FloatArray, FloatArray]] = {}
+        if self.W0 is not None:
+            self._new_filters()
+
+    # ------------------------------------------------------------------ set-up
+    def fit(self, train: Any) -> SemiAdaptivePredictor:
+        """Set W to the offline network's residual covariance on the training windows."""
+        from ..data.windows import make_windows
+
+        w = make_windows(train, self.n_past, self.horizon, smooth=False)
+        self.W0 = residual_covariance(w.X - self.feature_map.forward(w.S))
+        self._new_filters()
+        return self
+
+    def _blocks(self) -> list[slice]:
+        if self.mode == "joint":
+            return [slice(0, 3 * self.horizon)]
+        return [slice(3 * h, 3 * h + 3) for h in range(self.horizon)]
+
+    def _new_filters(self) -> None:
+        if self.W0 is None:
+            raise ValueError("var_w is not set: pass var_w= or call fit(train) first")
+        theta0 = self.feature_map.initial_theta()
+        n = self.feature_map.n_features
+        self.filters = [
+            RLSPAAFilter(
+                n,
+                sl.stop - sl.start,
+                theta=theta0[sl],
+                var_w=self.W0[sl, sl],
+                **self.filter_kwargs,
+            )
+            for sl in self._blocks()
+        ]
+        self._yy = [f.W.copy() for f in self.filters]
+        self._hh = [np.zeros_like(f.W) for f in self.filters]
+
+    def _start(self) -> None:
+        if not self.filters or self.reset == "trial":
+            self._new_filters()
+        self._pending = {}
+
+    # ------------------------------------------------------------------ adaptation
+    def _features(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return self.feature_map.phi(s), self.feature_map.offset(s)
+
+    def _update(self, i: int, z: FloatArray, phi: FloatArray) -> None:
+        f = self.filters[i]
+        f.predict()
+        f.update(z, phi)
+        if self.noise == "adaptive" and f.y is not None and f.S is not None:
+            b = self.noise_forgetting
+            self._yy[i] = b * self._yy[i] + (1 - b) * np.outer(f.y, f.y)
+            self._hh[i] = b * self._hh[i] + (1 - b) * (f.S - f.W)
+            f.W = _psd_floor(self._yy[i] - self._hh[i], self.noise_floor)
+
+    def _observed(self) -> None:
+        if not self.causal:
+            return
+        k = self.k
+        M = self.horizon
+        if self.mode == "joint":
+            j = k - M
+            if j in self._pending:
+                phi, off = self._pending.pop(j)
+                target = np.concatenate(self._hist[j + 1 : k + 1])
+                self._update(0, target - off, phi)
+        else:
+            for h in range(1, M + 1):
+                j = k - h
+                if j in self._pending:
+                    phi, off = self._pending[j]
+                    self._update(h - 1, self._hist[k] - off[3 * h - 3 : 3 * h], phi)
+            self._pending.pop(k - M, None)
+
+    def _adapt(self, past: FloatArray, target: FloatArray) -> None:
+        phi, off = self._features(self.window(past))
+        for i, sl in enumerate(self._blocks()):
+            self._update(i, target[sl] - off[sl], phi)
+
+    # ------------------------------------------------------------------ forecast
+    def _forecast(self) -> tuple[FloatArray, FloatArray]:
+        phi, off = self._features(self.window())
+        if self.causal:
+            self._pending[self.k] = (phi, off)
+        m = 3 * self.horizon
+        mean = np.empty(m)
+        cov = np.zeros((m, m))
+        for f, sl in zip(self.filters, self._blocks(), strict=True):
+            mu, C = f.predict_measurement(phi)
+            mean[sl] = mu + off[sl]
+            cov[sl, sl] = C
+        return mean, cov
+
+
+class AdaptiveLinearPredictor(SemiAdaptivePredictor):
+    """RLS-PAA on the raw input :math:`s_k` (no network): what the features add.
+
+    The feature map is :class:`~nnrls.features.AffineFeatureMap` (``s_k`` already ends
+    in 1). :meth:`fit` first fits its theta by least squares on the training windows
+    (the linear model's offline training), then sets W from its residuals.
+    """
+
+    name = "rls-linear"
+
+    def __init__(self, *, n_past: int = 3, horizon: int = 3, **kwargs: Any) -> None:
+        fm = AffineFeatureMap(3 * n_past + 2, 3 * horizon, append_one=False)
+        super().__init__(fm, n_past=n_past, horizon=horizon, **kwargs)
+
+    def fit(self, train: Any) -> AdaptiveLinearPredictor:
+        from ..data.windows import make_windows
+
+        w = make_windows(train, self.n_past, self.horizon, smooth=False)
+        fm = self.feature_map
+        if isinstance(fm, AffineFeatureMap):
+            fm.fit(w.S, w.X)
+        super().fit(train)
+        return self

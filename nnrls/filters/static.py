@@ -1,0 +1,94 @@
+"""Non-adaptive baselines: the offline network alone, and constant-velocity extrapolation.
+
+Both forecast with a fixed covariance: the second moment of their residuals on the
+training windows (:meth:`fit`), or a given one.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray, as_covariance
+from ..features import FeatureMap
+from .predictor import Predictor, residual_covariance
+
+__all__ = ["ConstantVelocityPredictor", "StaticNetworkPredictor"]
+
+
+def _training_windows(train: Any, n_past: int, horizon: int) -> tuple[FloatArray, FloatArray]:
+    from ..data.windows import make_windows
+
+    w = make_windows(train, n_past, horizon, smooth=False)
+    return w.S, w.X
+
+
+class StaticNetworkPredictor(Predictor):
+    """The offline network without adaptation ("NN w/o" in the paper's Table I).
+
+    Examples
+    --------
+    >>> from nnrls.features import AffineFeatureMap
+    >>> pred = StaticNetworkPredictor(AffineFeatureMap(11, 9, append_one=False), cov=1e-4)
+    >>> pred.start(1)
+    >>> for p in np.zeros((3, 3)):
+    ...     pred.observe(p)
+    >>> pred.forecast()[0].shape
+    (9,)
+    """
+
+    name = "nn-static"
+
+    def __init__(
+        self, feature_map: FeatureMap, *, n_past: int = 3, horizon: int = 3, cov: Any = None
+    ) -> None:
+        super().__init__(n_past, horizon)
+        self.feature_map = feature_map
+        self.cov = None if cov is None else as_covariance("cov", cov, 3 * horizon)
+
+    def fit(self, train: Any) -> StaticNetworkPredictor:
+        """Covariance from the network's residuals on the training windows."""
+        S, X = _training_windows(train, self.n_past, self.horizon)
+        self.cov = residual_covariance(X - self.feature_map.forward(S))
+        return self
+
+    def _forecast(self) -> tuple[FloatArray, FloatArray]:
+        if self.cov is None:
+            raise ValueError("cov is not set: pass cov= or call fit(train) first")
+        return self.feature_map.forward(self.window()), self.cov.copy()
+
+
+class ConstantVelocityPredictor(Predictor):
+    r"""Extrapolation at the last velocity: :math:`\hat p(k+h) = p(k) + h\,(p(k) - p(k-1))`."""
+
+    name = "const-velocity"
+    min_history = 2
+
+    def __init__(self, *, n_past: int = 3, horizon: int = 3, cov: Any = None) -> None:
+        super().__init__(n_past, horizon)
+        self.cov = None if cov is None else as_covariance("cov", cov, 3 * horizon)
+
+    @staticmethod
+    def extrapolate(last: FloatArray, previous: FloatArray, horizon: int) -> FloatArray:
+        """Stacked forecasts of the next `horizon` positions."""
+        v = last - previous
+        out: FloatArray = (last + np.arange(1, horizon + 1)[:, None] * v).ravel()
+        return out
+
+    def fit(self, train: Any) -> ConstantVelocityPredictor:
+        """Covariance from the extrapolation residuals on the training windows."""
+        S, X = _training_windows(train, self.n_past, self.horizon)
+        N = self.n_past
+        last, prev = S[:, 3 * (N - 1) : 3 * N], S[:, 3 * (N - 2) : 3 * (N - 1)]
+        steps = np.arange(1, self.horizon + 1)
+        pred = (last[:, None, :] + steps[None, :, None] * (last - prev)[:, None, :]).reshape(
+            len(S), -1
+        )
+        self.cov = residual_covariance(X - pred)
+        return self
+
+    def _forecast(self) -> tuple[FloatArray, FloatArray]:
+        if self.cov is None:
+            raise ValueError("cov is not set: pass cov= or call fit(train) first")
+        return self.extrapolate(self._hist[-1], self._hist[-2], self.horizon), self.cov.copy()
