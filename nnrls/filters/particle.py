@@ -93,9 +93,10 @@ class ParticlePredictor(Predictor):
         self.particles: FloatArray | None = None
         self.weights: FloatArray | None = None
 
-    def fit(self, train: Any) -> ParticlePredictor:
+    def fit(self, train: Any, max_frames: int = 3000) -> ParticlePredictor:
         """Noise levels: q and r of a fitted CV Kalman filter, or the network's residuals."""
-        kf = KalmanPredictor("cv", n_past=self.n_past, horizon=self.horizon).fit(train)
+        kf = KalmanPredictor("cv", n_past=self.n_past, horizon=self.horizon)
+        kf.fit(train, max_frames=max_frames)
         self.r = kf.r
         if self.motion == "cv" or self.feature_map is None:
             self.q = kf.q

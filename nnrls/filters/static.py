@@ -27,6 +27,9 @@ def _training_windows(train: Any, n_past: int, horizon: int) -> tuple[FloatArray
 class StaticNetworkPredictor(Predictor):
     """The offline network without adaptation ("NN w/o" in the paper's Table I).
 
+    With ``derivative_step=delta`` the network is the identifier's (a window derivative):
+    the forecast is one Euler step, ``x_k + delta f(s_k)`` ("NN w/o (ID net)").
+
     Examples
     --------
     >>> from nnrls.features import AffineFeatureMap
@@ -41,22 +44,41 @@ class StaticNetworkPredictor(Predictor):
     name = "nn-static"
 
     def __init__(
-        self, feature_map: FeatureMap, *, n_past: int = 3, horizon: int = 3, cov: Any = None
+        self,
+        feature_map: FeatureMap,
+        *,
+        n_past: int = 3,
+        horizon: int = 3,
+        cov: Any = None,
+        derivative_step: float | None = None,
+        name: str | None = None,
     ) -> None:
         super().__init__(n_past, horizon)
         self.feature_map = feature_map
         self.cov = None if cov is None else as_covariance("cov", cov, 3 * horizon)
+        if derivative_step is not None and horizon != n_past:
+            raise ValueError("derivative_step needs horizon == n_past (a window-to-window map)")
+        self.derivative_step = derivative_step
+        if name is not None:
+            self.name = name
+
+    def _predict(self, S: FloatArray) -> FloatArray:
+        out = self.feature_map.forward(S)
+        if self.derivative_step is not None:  # the identifier's network: x + delta f(s)
+            out = S[..., : 3 * self.n_past] + self.derivative_step * out
+        result: FloatArray = out
+        return result
 
     def fit(self, train: Any) -> StaticNetworkPredictor:
         """Covariance from the network's residuals on the training windows."""
         S, X = _training_windows(train, self.n_past, self.horizon)
-        self.cov = residual_covariance(X - self.feature_map.forward(S))
+        self.cov = residual_covariance(X - self._predict(S))
         return self
 
     def _forecast(self) -> tuple[FloatArray, FloatArray]:
         if self.cov is None:
             raise ValueError("cov is not set: pass cov= or call fit(train) first")
-        return self.feature_map.forward(self.window()), self.cov.copy()
+        return self._predict(self.window()), self.cov.copy()
 
 
 class ConstantVelocityPredictor(Predictor):
