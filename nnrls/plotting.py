@@ -51,7 +51,7 @@ def plot_errors(result: EvaluationResult, dataset: str, out: Path) -> list[Path]
     plt = _plt()
     methods = [
         m
-        for m in ("rls-paa", "rls-paa-tuned", "identifier")
+        for m in ("rls-paa", "rls-paa-prior", "identifier")
         if (dataset, m, "causal") in result.trials
     ]
     if not methods:

@@ -34,6 +34,7 @@ __all__ = ["ADAPTIVE_NETWORKS", "METHODS", "Networks", "build_method", "prepare"
 METHODS: dict[str, str] = {
     "rls-paa": "semi-adaptable network, the paper's RLS-PAA (joint; F0 1000, lam1 0.998)",
     "rls-paa-ph": "semi-adaptable network, one RLS-PAA gain per horizon (causal)",
+    "rls-paa-prior": "semi-adaptable network, F0 from the training features, state kept",
     "rls-paa-tuned": "semi-adaptable network, F0/lam1/reset chosen on training trials",
     "identifier": "identifier-based adaptation (Ravichandar and Dani), the authors' gains",
     "nn-static": "the RLS network without adaptation (paper: NN w/o, RLS net)",
@@ -46,7 +47,7 @@ METHODS: dict[str, str] = {
     "const-velocity": "extrapolation at the last velocity",
 }
 #: Methods that adapt a network online: the ones run under the paper's protocols too.
-ADAPTIVE_NETWORKS = ("rls-paa", "rls-paa-ph", "rls-paa-tuned")
+ADAPTIVE_NETWORKS = ("rls-paa", "rls-paa-ph", "rls-paa-prior", "rls-paa-tuned")
 ID_DELTA = 0.03
 
 
@@ -144,6 +145,9 @@ def build_method(
         "rls-paa": lambda: SemiAdaptivePredictor(nets.rls).fit(train),
         "rls-paa-ph": lambda: SemiAdaptivePredictor(
             nets.rls, mode="per_horizon", name="rls-paa-ph"
+        ).fit(train),
+        "rls-paa-prior": lambda: SemiAdaptivePredictor(
+            nets.rls, F0="prior", reset="keep", name="rls-paa-prior"
         ).fit(train),
         "rls-paa-tuned": lambda: SemiAdaptivePredictor(
             nets.rls,

@@ -27,7 +27,7 @@ __all__ = ["CALIBRATION_LEVELS", "DatasetInfo", "EvaluationResult", "evaluate"]
 
 CALIBRATION_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99)
 #: methods whose trial results are kept for the figures
-KEEP_TRIALS = ("rls-paa", "rls-paa-tuned", "identifier")
+KEEP_TRIALS = ("rls-paa", "rls-paa-prior", "identifier")
 COLUMNS = ["dataset", "method", "protocol", "horizon", "axis", "metric", "value"]
 
 

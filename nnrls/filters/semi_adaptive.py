@@ -56,6 +56,7 @@ class SemiAdaptivePredictor(Predictor):
     mode : {"joint", "per_horizon"}
     lam1, lam2, F0, window, anti_windup, msee
         Passed to :class:`~nnrls.filters.RLSPAAFilter` (paper: 0.998, 1, 1000, 10).
+        ``F0="prior"`` derives the gain from the training features in :meth:`fit`.
     var_w : float or array_like, optional
         Fixed noise W (3M x 3M). Default: set by :meth:`fit` from the training residuals.
     noise : {"fixed", "adaptive"}
@@ -117,10 +118,13 @@ class SemiAdaptivePredictor(Predictor):
         self.noise_forgetting = check_range("noise_forgetting", noise_forgetting, 0.0, 1.0)
         self.noise_floor = float(noise_floor)
         self.reset = reset
+        self._F0_rule = F0 if isinstance(F0, str) else None
+        if self._F0_rule not in (None, "prior"):
+            raise ValueError(f"F0 must be a gain or 'prior', got {F0!r}")
         self.filter_kwargs: dict[str, Any] = {
             "lam1": lam1,
             "lam2": lam2,
-            "F0": F0,
+            "F0": 1000.0 if self._F0_rule else F0,
             "window": window,
             "anti_windup": anti_windup,
             "msee": msee,
@@ -137,11 +141,26 @@ class SemiAdaptivePredictor(Predictor):
 
     # ------------------------------------------------------------------ set-up
     def fit(self, train: Any) -> SemiAdaptivePredictor:
-        """Set W to the offline network's residual covariance on the training windows."""
+        r"""Set W to the offline network's residual covariance on the training windows.
+
+        With ``F0="prior"`` also set the initial gain from the training features,
+        :math:`F_0 = n (1-\lambda_1) (\Phi^T\Phi + \epsilon I)^{-1}`: the offline data's
+        information discounted to the forgetting memory :math:`1/(1-\lambda_1)` samples
+        (n training windows; with :math:`\lambda_1 = 1`, all of it).
+        """
         from ..data.windows import make_windows
 
         w = make_windows(train, self.n_past, self.horizon, smooth=False)
         self.W0 = residual_covariance(w.X - self.feature_map.forward(w.S))
+        if self._F0_rule == "prior":
+            Phi = self.feature_map.phi(w.S)
+            G = Phi.T @ Phi
+            n = G.shape[0]
+            eps = 1e-6 * float(np.trace(G)) / n
+            lam1 = float(self.filter_kwargs["lam1"])
+            kappa = len(Phi) * (1.0 - lam1) if lam1 < 1.0 else 1.0
+            F0 = kappa * np.linalg.inv(G + eps * np.eye(n))
+            self.filter_kwargs["F0"] = 0.5 * (F0 + F0.T)
         self._new_filters()
         return self
 

@@ -49,6 +49,7 @@ FACTORIES: dict[str, Callable[[], Predictor]] = {
     "rls-adaptive-noise": lambda: SemiAdaptivePredictor(NET, noise="adaptive", reset="keep").fit(
         TRAIN
     ),
+    "rls-prior-keep": lambda: SemiAdaptivePredictor(NET, F0="prior", reset="keep").fit(TRAIN),
     "rls-linear": lambda: AdaptiveLinearPredictor(F0=1.0).fit(TRAIN),
     "nn-static": lambda: StaticNetworkPredictor(NET).fit(TRAIN),
     "const-velocity": lambda: ConstantVelocityPredictor().fit(TRAIN),
