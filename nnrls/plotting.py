@@ -142,8 +142,9 @@ def plot_calibration(result: EvaluationResult, out: Path) -> list[Path]:
     fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.2), squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         sub = cal[cal.dataset == name]
-        for method, g in sub.groupby("method", sort=False):
-            ax.plot(g.nominal, g.observed, marker=".", lw=0.8, label=str(method))
+        for i, (method, g) in enumerate(sub.groupby("method", sort=False)):
+            ls = ("-", "--", ":")[(i // 10) % 3]  # the colour cycle has ten colours
+            ax.plot(g.nominal, g.observed, marker=".", lw=0.8, ls=ls, label=str(method))
         ax.plot([0, 1], [0, 1], "k--", lw=0.8)
         ax.set_title(name)
         ax.set_xlabel("nominal")
