@@ -26,3 +26,22 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
         main(["--version"])
     assert exc.value.code == 0
     assert "nnrls" in capsys.readouterr().out
+
+
+def test_data_list_reports_missing_files(
+    tmp_path: pytest.TempPathFactory,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setenv("NNRLS_DATA", str(tmp_path))
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
+    assert main(["data", "list"]) == 0
+    out = capsys.readouterr().out
+    assert "tv         generated" in out and "kinect     missing" in out
+
+
+def test_reproduce_command(data_dir: object, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reproduce", "kinect"]) == 0
+    out = capsys.readouterr().out
+    assert "difference above 1e-10: never" in out
+    assert "not reproducible window by window" in out
