@@ -135,7 +135,7 @@ def check_kf_equivalence(seed: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=400, help="timed steps per case")
+    parser.add_argument("--steps", type=int, default=2000, help="timed steps per case")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bench_filter.json"))
     args = parser.parse_args(argv)

@@ -209,6 +209,8 @@ def train(
             "activation": config.activation,
             "n_inputs": S.shape[1],
             "n_outputs": X.shape[1],
+            "n_past": config.n_past,
+            "horizon": X.shape[1] // 3,
         },
         "training": config.key(),
         "final_loss": losses[-1],

@@ -204,7 +204,17 @@ class SemiAdaptivePredictor(Predictor):
             b = self.noise_forgetting
             self._yy[i] = b * self._yy[i] + (1 - b) * np.outer(f.y, f.y)
             self._hh[i] = b * self._hh[i] + (1 - b) * (f.S - f.W)
-            f.W = _psd_floor(self._yy[i] - self._hh[i], self.noise_floor)
+            est = self._yy[i] - self._hh[i]
+            # per horizon: in joint mode W keeps only the 3 x 3 diagonal blocks
+            joint = self.mode == "joint"
+            f.W = self._blockwise_psd(est) if joint else _psd_floor(est, self.noise_floor)
+
+    def _blockwise_psd(self, est: FloatArray) -> FloatArray:
+        out = np.zeros_like(est)
+        for h in range(self.horizon):
+            sl = slice(3 * h, 3 * h + 3)
+            out[sl, sl] = _psd_floor(est[sl, sl], self.noise_floor)
+        return out
 
     def _observed(self) -> None:
         if not self.causal:
