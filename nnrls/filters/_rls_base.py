@@ -467,31 +467,61 @@ class RLSPAABase(ABC):
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a :meth:`state_dict`; the filter then continues bit-identically."""
-        missing = {"theta", "F", "E", "changes", "cov_kind"} - set(state)
+        """Restore a :meth:`state_dict`; the filter then continues bit-identically.
+
+        Every entry is checked before anything is assigned, so a bad state raises
+        ValueError and leaves the filter as it was.
+        """
+        required = {
+            "theta",
+            "F",
+            "F0",
+            "W",
+            "E",
+            "changes",
+            "n_changes",
+            "change_pos",
+            "k",
+            "cov_kind",
+            "N",
+            "C",
+            *self._CONFIG,
+        }
+        missing = required - set(state)
         if missing:
             raise ValueError(f"state is missing the keys {sorted(missing)}")
+        g, p, m = self._gain_dim, self.n_params, self.n_outputs
         theta = as_finite_array("state['theta']", state["theta"], self._theta_shape)
+        F = as_finite_array("state['F']", state["F"], (g, g))
+        F0 = as_finite_array("state['F0']", state["F0"], (g, g))
+        W = as_finite_array("state['W']", state["W"], (m, m))
+        E = as_finite_array("state['E']", state["E"], (p,))
         changes = np.array(state["changes"], dtype=float)
-        if changes.ndim != 2 or changes.shape[1] != self.n_params:
-            raise ValueError(f"state['changes'] must have shape (window, {self.n_params})")
+        if changes.ndim != 2 or changes.shape[1] != p:
+            raise ValueError(
+                f"state['changes'] must have shape (window, {p}), got {changes.shape}"
+            )
+        kind = str(state["cov_kind"])
+        if kind not in ("factored", "central", "literal", "off"):
+            raise ValueError(f"state['cov_kind'] must be a covariance kind, got {kind!r}")
+        N = None if state["N"] is None else as_finite_array("state['N']", state["N"], (g, g))
+        C = None if state["C"] is None else as_finite_array("state['C']", state["C"], (p, p))
+        wf = state.get("W_factor")
+        W_factor = None if wf is None else as_finite_array("state['W_factor']", wf, (m, m))
+        if (kind == "factored" and (N is None or W_factor is None)) or (
+            kind in ("central", "literal") and C is None
+        ):
+            raise ValueError(f"state of kind {kind!r} lacks its covariance")
         for name in self._CONFIG:
             setattr(self, name, state[name])
-        self._theta = theta
-        self._F = np.array(state["F"], dtype=float)
-        self.F0 = np.array(state["F0"], dtype=float)
-        self._F0_inv = np.linalg.inv(self.F0)
-        self._W = np.array(state["W"], dtype=float)
-        self._E = np.array(state["E"], dtype=float)
+        self._theta, self._F, self.F0, self._W, self._E = theta, F, F0, W, E
+        self._F0_inv = np.linalg.inv(F0)
         self._changes = changes
         self._n_changes = int(state["n_changes"])
         self._change_pos = int(state["change_pos"])
         self.k = int(state["k"])
-        self._cov_kind = str(state["cov_kind"])
-        self._N = None if state["N"] is None else np.array(state["N"], dtype=float)
-        self._C = None if state["C"] is None else np.array(state["C"], dtype=float)
-        wf = state.get("W_factor")
-        self._W_factor = None if wf is None else np.array(wf, dtype=float)
+        self._cov_kind = kind
+        self._N, self._C, self._W_factor = N, C, W_factor
         self._reset_outputs()
 
     def __repr__(self) -> str:

@@ -270,3 +270,16 @@ def test_gaussian_logpdf_handles_singular_covariance() -> None:
         multivariate_normal(np.zeros(1), 1.0).logpdf(0.5)
     )
     assert rk.gaussian_logpdf(np.array([0.5, 1.0]), S) == float("-inf")
+
+
+def test_bad_state_dict_raises_and_changes_nothing(rng: np.random.Generator) -> None:
+    f, zs, phis = make(rng)
+    for z, phi in zip(zs[:5], phis[:5], strict=True):
+        f.step(z, phi)
+    before = f.state_dict()
+    bad = dict(before, F=np.eye(3))
+    with pytest.raises(ValueError, match=r"state\['F'\] must have shape \(4, 4\)"):
+        f.load_state_dict(bad)
+    with pytest.raises(ValueError, match="state is missing the keys"):
+        f.load_state_dict({"theta": before["theta"]})
+    assert_same_state(before, f.state_dict())
