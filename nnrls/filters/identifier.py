@@ -39,7 +39,7 @@ import numpy as np
 
 from .._validation import FloatArray, as_covariance, check_range
 from ..features import MLPFeatureMap
-from .predictor import Predictor, residual_covariance
+from .predictor import Predictor, residual_covariance, training_windows
 
 __all__ = ["IdentifierPredictor", "IdentifierSettings", "identifier_targets"]
 
@@ -155,11 +155,9 @@ class IdentifierPredictor(Predictor):
 
     def fit(self, train: Any) -> IdentifierPredictor:
         """Initial covariance: residuals of one Euler step of the offline network."""
-        from ..data.windows import make_windows
-
-        w = make_windows(train, self.n_past, self.horizon, smooth=False)
-        pred = w.S[:, : 3 * self.n_past] + self.settings.delta * self.network.forward(w.S)
-        self.cov0 = residual_covariance(w.X - pred)
+        S, X = training_windows(train, self.n_past, self.horizon)
+        pred = S[:, : 3 * self.n_past] + self.settings.delta * self.network.forward(S)
+        self.cov0 = residual_covariance(X - pred)
         return self
 
     def _start(self) -> None:

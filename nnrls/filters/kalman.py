@@ -56,6 +56,37 @@ def kinematic_model(
     return F, np.asarray(Q, dtype=float), H, r * np.eye(3)
 
 
+def gaussian_forecast(
+    F: FloatArray,
+    Q: FloatArray,
+    H: FloatArray,
+    R: FloatArray,
+    x: FloatArray,
+    P: FloatArray,
+    horizon: int,
+) -> tuple[FloatArray, FloatArray]:
+    """Joint mean and covariance of the next `horizon` measurements of a linear model.
+
+    ``Cov(z_{k+i}, z_{k+j}) = H (F^i P F^jT + sum_l F^(i-l) Q F^(j-l)T) H^T + delta_ij R``.
+    """
+    M = horizon
+    powers = [np.eye(F.shape[0])]
+    for _ in range(M):
+        powers.append(F @ powers[-1])
+    d = H.shape[0]
+    mean = np.concatenate([H @ powers[i] @ x for i in range(1, M + 1)])
+    cov = np.zeros((d * M, d * M))
+    for i in range(1, M + 1):
+        for j in range(i, M + 1):
+            S = powers[i] @ P @ powers[j].T
+            for ll in range(1, i + 1):
+                S = S + powers[i - ll] @ Q @ powers[j - ll].T
+            block = H @ S @ H.T + (R if i == j else 0.0)
+            cov[d * i - d : d * i, d * j - d : d * j] = block
+            cov[d * j - d : d * j, d * i - d : d * i] = block.T
+    return mean, cov
+
+
 def _initial(order: int, z0: FloatArray, r: float, spread: float) -> tuple[FloatArray, FloatArray]:
     d = order + 1
     x = np.zeros(3 * d)
@@ -168,21 +199,12 @@ class KalmanPredictor(Predictor):
         if self.kf is None:  # pragma: no cover - guarded by ready
             raise ValueError("no observation yet")
         kf = self.kf
-        F, Q, H, R = kf.F, kf.Q, kf.H, kf.R
-        M = self.horizon
-        x = np.asarray(kf.x, dtype=float).ravel()
-        P = np.asarray(kf.P, dtype=float)
-        powers = [np.eye(F.shape[0])]
-        for _ in range(M):
-            powers.append(F @ powers[-1])
-        mean = np.concatenate([H @ powers[i] @ x for i in range(1, M + 1)])
-        cov = np.zeros((3 * M, 3 * M))
-        for i in range(1, M + 1):
-            for j in range(i, M + 1):
-                S = powers[i] @ P @ powers[j].T
-                for ll in range(1, i + 1):
-                    S = S + powers[i - ll] @ Q @ powers[j - ll].T
-                block = H @ S @ H.T + (R if i == j else 0.0)
-                cov[3 * i - 3 : 3 * i, 3 * j - 3 : 3 * j] = block
-                cov[3 * j - 3 : 3 * j, 3 * i - 3 : 3 * i] = block.T
-        return mean, cov
+        return gaussian_forecast(
+            kf.F,
+            kf.Q,
+            kf.H,
+            kf.R,
+            np.asarray(kf.x, dtype=float).ravel(),
+            np.asarray(kf.P, dtype=float),
+            self.horizon,
+        )

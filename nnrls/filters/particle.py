@@ -29,8 +29,8 @@ import numpy as np
 
 from .._validation import FloatArray, check_int
 from ..features import FeatureMap
-from .kalman import KalmanPredictor, kinematic_model
-from .predictor import Predictor
+from .kalman import KalmanPredictor, gaussian_forecast, kinematic_model
+from .predictor import Predictor, training_windows
 
 __all__ = ["ParticlePredictor", "systematic_resample"]
 
@@ -101,10 +101,8 @@ class ParticlePredictor(Predictor):
         if self.motion == "cv" or self.feature_map is None:
             self.q = kf.q
         else:
-            from ..data.windows import make_windows
-
-            w = make_windows(train, self.n_past, self.horizon, smooth=False)
-            res = w.X[:, :3] - self.feature_map.forward(w.S)[:, :3]
+            S, X = training_windows(train, self.n_past, self.horizon)
+            res = X[:, :3] - self.feature_map.forward(S)[:, :3]
             self.q = max(float(np.mean(res**2)) - self.r, 1e-12)
         return self
 
@@ -216,13 +214,7 @@ class ParticlePredictor(Predictor):
             mu = w @ X
             D = X - mu
             P = (D * w[:, None]).T @ D
-            kp = KalmanPredictor("cv", n_past=self.n_past, horizon=M, q=self.q, r=self.r)
-            from filterpy.kalman import KalmanFilter
-
-            kf = KalmanFilter(dim_x=6, dim_z=3)
-            kf.F, kf.Q, kf.H, kf.R, kf.x, kf.P = F, Q, H, R, mu, P
-            kp.kf = kf
-            return kp._forecast()
+            return gaussian_forecast(F, Q, H, R, mu, P, M)
         rng = np.random.default_rng([self.seed, self._trial, self.k, 1])
         idx = rng.choice(len(w), size=len(w), p=w)
         cur = X[idx]

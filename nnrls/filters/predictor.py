@@ -223,6 +223,14 @@ class Predictor(ABC):
         return f"{cls}(name={self.name!r}, n_past={self.n_past}, horizon={self.horizon})"
 
 
+def training_windows(train: Any, n_past: int, horizon: int) -> tuple[FloatArray, FloatArray]:
+    """Windows ``(S, X)`` of training trajectories (already preprocessed: no smoothing)."""
+    from ..data.windows import make_windows
+
+    w = make_windows(train, n_past, horizon, smooth=False)
+    return w.S, w.X
+
+
 def residual_covariance(errors: FloatArray, floor: float = 1e-10) -> FloatArray:
     """Sample second moment of residuals (rows), symmetrised, with a small diagonal floor."""
     E = np.asarray(errors, dtype=float)

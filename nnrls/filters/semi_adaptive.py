@@ -31,7 +31,7 @@ import numpy as np
 
 from .._validation import FloatArray, as_covariance, check_range
 from ..features import AffineFeatureMap, FeatureMap
-from .predictor import Predictor, residual_covariance
+from .predictor import Predictor, residual_covariance, training_windows
 from .rls_paa import RLSPAAFilter
 
 __all__ = ["AdaptiveLinearPredictor", "SemiAdaptivePredictor"]
@@ -148,12 +148,13 @@ class SemiAdaptivePredictor(Predictor):
         information discounted to the forgetting memory :math:`1/(1-\lambda_1)` samples
         (n training windows; with :math:`\lambda_1 = 1`, all of it).
         """
-        from ..data.windows import make_windows
+        return self._fit_windows(*training_windows(train, self.n_past, self.horizon))
 
-        w = make_windows(train, self.n_past, self.horizon, smooth=False)
-        self.W0 = residual_covariance(w.X - self.feature_map.forward(w.S))
+    def _fit_windows(self, S: FloatArray, X: FloatArray) -> SemiAdaptivePredictor:
+        fm = self.feature_map
+        Phi = fm.phi(S)
+        self.W0 = residual_covariance(X - (Phi @ fm.initial_theta().T + fm.offset(S)))
         if self._F0_rule == "prior":
-            Phi = self.feature_map.phi(w.S)
             G = Phi.T @ Phi
             n = G.shape[0]
             eps = 1e-6 * float(np.trace(G)) / n
@@ -270,11 +271,9 @@ class AdaptiveLinearPredictor(SemiAdaptivePredictor):
         super().__init__(fm, n_past=n_past, horizon=horizon, **kwargs)
 
     def fit(self, train: Any) -> AdaptiveLinearPredictor:
-        from ..data.windows import make_windows
-
-        w = make_windows(train, self.n_past, self.horizon, smooth=False)
+        S, X = training_windows(train, self.n_past, self.horizon)
         fm = self.feature_map
         if isinstance(fm, AffineFeatureMap):
-            fm.fit(w.S, w.X)
-        super().fit(train)
+            fm.fit(S, X)
+        self._fit_windows(S, X)
         return self

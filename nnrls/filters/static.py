@@ -12,16 +12,9 @@ import numpy as np
 
 from .._validation import FloatArray, as_covariance
 from ..features import FeatureMap
-from .predictor import Predictor, residual_covariance
+from .predictor import Predictor, residual_covariance, training_windows
 
 __all__ = ["ConstantVelocityPredictor", "StaticNetworkPredictor"]
-
-
-def _training_windows(train: Any, n_past: int, horizon: int) -> tuple[FloatArray, FloatArray]:
-    from ..data.windows import make_windows
-
-    w = make_windows(train, n_past, horizon, smooth=False)
-    return w.S, w.X
 
 
 class StaticNetworkPredictor(Predictor):
@@ -71,7 +64,7 @@ class StaticNetworkPredictor(Predictor):
 
     def fit(self, train: Any) -> StaticNetworkPredictor:
         """Covariance from the network's residuals on the training windows."""
-        S, X = _training_windows(train, self.n_past, self.horizon)
+        S, X = training_windows(train, self.n_past, self.horizon)
         self.cov = residual_covariance(X - self._predict(S))
         return self
 
@@ -100,7 +93,7 @@ class ConstantVelocityPredictor(Predictor):
 
     def fit(self, train: Any) -> ConstantVelocityPredictor:
         """Covariance from the extrapolation residuals on the training windows."""
-        S, X = _training_windows(train, self.n_past, self.horizon)
+        S, X = training_windows(train, self.n_past, self.horizon)
         N = self.n_past
         last, prev = S[:, 3 * (N - 1) : 3 * N], S[:, 3 * (N - 2) : 3 * (N - 1)]
         steps = np.arange(1, self.horizon + 1)
