@@ -25,6 +25,8 @@ from . import __version__
 DATASET_NAMES = ["tv", "ti", "kinect", "cmu-paper", "cmu"]
 REPRODUCIBLE = ["kinect", "cmu"]
 DOWNLOADABLE = ["kinect", "cmu-paper", "cmu"]
+#: What ``nnrls evaluate`` scores: the one-joint sets and the whole body (31 CMU joints).
+EVALUATE_NAMES = [*DATASET_NAMES, "cmu-body"]
 
 __all__ = ["UsageError", "build_parser", "main"]
 
@@ -113,9 +115,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--datasets",
         nargs="+",
-        choices=DATASET_NAMES,
+        choices=EVALUATE_NAMES,
         default=None,
-        help="built-in data sets (default: all five; none when --data is given)",
+        help="built-in data sets (default: all six, cmu-body being the 31 CMU joints; "
+        "none when --data is given)",
     )
     user_data(ev)
     ev.add_argument(

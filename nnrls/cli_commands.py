@@ -222,7 +222,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         progress=_progress(args),
         log=log,
     )
-    if not result.info:
+    if not result.info and result.body is None:
         print(
             "nnrls: error: nothing was evaluated: every data set was skipped (see above). "
             "Run `nnrls data download`, or give the data folder with --data-dir DIR.",
@@ -246,7 +246,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "scheduler": args.scheduler,
         "jobs": args.jobs,
         "quick": args.quick,
-        "datasets": list(result.info),
+        "datasets": list(result.info) + (["cmu-body"] if result.body is not None else []),
         "skipped": result.skipped,
         "data_files_sha256": _data_checksums(list(result.info)),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
@@ -255,12 +255,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     paths = write_reports(result, out, figures=figures, manifest=manifest)
     print()
     print(format_console(result))
-    print()
-    print("MSEE (cm^2) per horizon, causal protocol (every method: horizons.csv):")
-    print(horizon_table(result, recommended_only=True).round(3).to_string())
-    print()
-    print("95% ellipsoid coverage per horizon, causal protocol:")
-    print(horizon_table(result, "coverage95", recommended_only=True).round(3).to_string())
+    if result.info:
+        print()
+        print("MSEE (cm^2) per horizon, causal protocol (every method: horizons.csv):")
+        print(horizon_table(result, recommended_only=True).round(3).to_string())
+        print()
+        print("95% ellipsoid coverage per horizon, causal protocol:")
+        print(horizon_table(result, "coverage95", recommended_only=True).round(3).to_string())
+    if result.body is not None:
+        from .evaluation.report import body_table
+
+        print()
+        print("Whole body (cmu-body, 31 joints): MPJPE (cm) and coverage per horizon (body.csv):")
+        print(body_table(result).round(3).to_string())
     for name, info in result.info.items():
         state = "loaded from cache" if info.networks_cached else "trained"
         print(

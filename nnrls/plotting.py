@@ -9,7 +9,9 @@
   RLS-PAA (the paper's setting) over the test trials, named by output and feature
   (Fig. 3);
 * :func:`plot_calibration`: nominal against observed coverage of the ellipsoids for the
-  recommended methods, the paper's RLS-PAA and the baselines, one legend for all.
+  recommended methods, the paper's RLS-PAA and the baselines, one legend for all;
+* :func:`plot_body`: a whole-body test frame (``cmu-body``) with every joint's forecast
+  M frames ahead and the shadow of its 95 % ellipsoid, and a close-up of one hand.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from .gaussian import confidence_ellipsoid
 from .predictors import SemiAdaptivePredictor
 
 __all__ = [
+    "plot_body",
     "plot_calibration",
     "plot_convergence",
     "plot_errors",
@@ -236,4 +239,70 @@ def save_figures(result: EvaluationResult, out: Path) -> list[Path]:
         paths += plot_trajectory(result, name, out)
         paths += plot_convergence(result, name, out)
     paths += plot_calibration(result, out)
+    paths += plot_body(result, out)
     return paths
+
+
+def plot_body(result: EvaluationResult, out: Path, method: str = "rls-paa-cv") -> list[Path]:
+    """A side view (z, y) of a ``cmu-body`` test frame: the skeleton at time k, every
+    joint's forecast of p(k+M) by `method` with the shadow of its 95 % ellipsoid (the 2-D
+    marginal at the 3-D level's radius) and the true p(k+M); right, the right hand's
+    joints close up."""
+    from matplotlib.patches import Ellipse
+
+    from .data.body import skeleton_bones
+    from .gaussian import chi2_quantile
+
+    body = result.body
+    if body is None or body.test is None or method not in body.forecasts:
+        return []
+    res, trial = body.forecasts[method][0], body.test[0]
+    i = len(res.times) // 2
+    k = int(res.times[i])
+    M = res.covs.shape[2]
+    J = trial.n_joints
+    now = trial.positions[k] * 100.0
+    mean = res.means[i].reshape(J, M, 3)[:, -1] * 100.0
+    true = res.targets[i].reshape(J, M, 3)[:, -1] * 100.0
+    cov = res.covs[i, :, -1] * 1e4
+    ax_h, ax_v = 2, 1  # horizontal: z, vertical: y (up)
+    r = float(np.sqrt(chi2_quantile(0.95, 3)))
+    names = trial.joints
+    fig, axes = _plt().subplots(1, 2, figsize=(11, 6))
+    hand = [names.index(n) for n in ("rradius", "rwrist", "rhand", "rfingers", "rthumb")]
+    for ax, idx in zip(axes, (range(J), hand), strict=True):
+        for a, b in skeleton_bones():
+            ia, ib = names.index(a), names.index(b)
+            ax.plot(now[[ia, ib], ax_h], now[[ia, ib], ax_v], "-", color="0.6", lw=1.5)
+        for n, j in enumerate(idx):
+            C = cov[j][np.ix_([ax_h, ax_v], [ax_h, ax_v])]
+            w, V = np.linalg.eigh(C)
+            ang = float(np.degrees(np.arctan2(V[1, 1], V[0, 1])))
+            ax.add_patch(Ellipse((mean[j, ax_h], mean[j, ax_v]), 2 * r * np.sqrt(w[1]),
+                                 2 * r * np.sqrt(w[0]), angle=ang, fill=False,
+                                 color="tab:green", lw=1,
+                                 label="95% ellipsoid (shadow)" if n == 0 else None))  # fmt: skip
+        sel = list(idx)
+        ax.plot(now[sel, ax_h], now[sel, ax_v], "o", color="k", ms=3, label=f"p(k), k={k}")
+        ax.plot(mean[sel, ax_h], mean[sel, ax_v], "o", color="tab:green", ms=3, mfc="none",
+                label=f"forecast of p(k+{M})")  # fmt: skip
+        ax.plot(true[sel, ax_h], true[sel, ax_v], "x", color="tab:red", ms=4,
+                label=f"true p(k+{M})")  # fmt: skip
+        if len(sel) < J:  # the close-up: the hand's points and a margin
+            pts = np.concatenate([now[sel], mean[sel], true[sel]])
+            lo, hi = pts.min(axis=0) - 3.0, pts.max(axis=0) + 3.0
+            ax.set_xlim(lo[ax_h], hi[ax_h])
+            ax.set_ylim(lo[ax_v], hi[ax_v])
+            ax.set_aspect("equal", adjustable="box")
+        else:
+            ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("z (cm)")
+        ax.set_ylabel("y, up (cm)")
+    axes[0].set_title("all 31 joints")
+    axes[1].set_title("right forearm and hand, close up")
+    axes[1].legend(loc="best", fontsize=8)
+    fig.suptitle(
+        f"cmu-body, trial {trial.trial_id} ({trial.label_name}): {method}, "
+        f"forecasts {M} frames ({1000 * M / trial.fps:.0f} ms) ahead"
+    )
+    return _save(fig, out, "body_cmu-body")

@@ -271,6 +271,7 @@ REPORT_FILES = (
     "intervals.csv",
     "comparisons.csv",
     "timings.csv",
+    "body.csv",
 )
 MANIFEST = "manifest.json"
 
@@ -292,7 +293,7 @@ def check_writable(out: Path) -> Path:
 
 
 def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
-    result.results.to_csv(folder / "results.csv", index=False)
+    result.file_results().to_csv(folder / "results.csv", index=False)
     result.calibration.to_csv(folder / "calibration.csv", index=False)
     t1 = table1(result)
     t1.to_csv(folder / "table1.csv")
@@ -304,7 +305,31 @@ def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
     _comparisons(result).to_csv(folder / "comparisons.csv", index=False)
     result.timings.to_csv(folder / "timings.csv", index=False)
     result.selection_table().to_csv(folder / "selection.csv", index=False)
+    body_table(result, metrics=BODY_TABLE_METRICS).to_csv(folder / "body.csv")
     return list(REPORT_FILES)
+
+
+#: The metrics of ``body.csv``.
+BODY_TABLE_METRICS = ("mpjpe_cm", "msee_cm2", "coverage95")
+
+
+def body_table(
+    result: EvaluationResult,
+    metrics: tuple[str, ...] = ("mpjpe_cm", "coverage95"),
+    joint: str | None = "all",
+) -> pd.DataFrame:
+    """The whole-body scores: rows (metric, joint, method), columns horizons (mean over
+    seeds); `joint` None keeps every joint group."""
+    b = result.body_results()
+    b = b[b.metric.isin(metrics)]
+    if joint is not None:
+        b = b[b.joint == joint]
+    if b.empty:
+        return pd.DataFrame()
+    t = b.pivot_table(
+        index=["metric", "joint", "method"], columns="horizon", values="value", aggfunc="mean"
+    )
+    return t[[c for c in t.columns if c != "all"] + (["all"] if "all" in t.columns else [])]
 
 
 def _previous_files(out: Path) -> list[str]:

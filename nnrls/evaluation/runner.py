@@ -36,6 +36,7 @@ from ..data import (
 )
 from ..data.glitches import mark_glitches
 from ..predictors import PROTOCOLS, TrialResult
+from .body import BODY_DATASETS, BODY_METHODS, BodyRun, run_body
 from .methods import (
     ADAPTIVE_NETWORKS,
     BACKEND,
@@ -65,6 +66,8 @@ __all__ = ["CALIBRATION_LEVELS", "DatasetInfo", "EvaluationResult", "evaluate", 
 
 CALIBRATION_LEVELS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99)
 COLUMNS = ["seed", "dataset", "method", "protocol", "horizon", "axis", "metric", "value"]
+#: The columns of ``results.csv``: the single-joint rows have joint ``all``.
+FILE_COLUMNS = [*COLUMNS[:6], "joint", *COLUMNS[6:]]
 
 
 @dataclass
@@ -104,11 +107,28 @@ class EvaluationResult:
     timings: pd.DataFrame = field(default_factory=pd.DataFrame)
     #: (seed, data set) -> the cross-validated selection
     selections: dict[tuple[int, str], Selection] = field(default_factory=dict)
+    #: the whole-body stage (``cmu-body``), or None when it did not run
+    body: BodyRun | None = None
+
+    def body_results(self) -> pd.DataFrame:
+        """The whole-body rows (columns of ``results.csv``; empty without them)."""
+        if self.body is None:
+            return pd.DataFrame(columns=FILE_COLUMNS)
+        df = pd.DataFrame(self.body.rows, columns=FILE_COLUMNS)
+        df["horizon"] = df["horizon"].astype(str)
+        return df
+
+    def file_results(self) -> pd.DataFrame:
+        """Every row, with the ``joint`` column (the contents of ``results.csv``)."""
+        one = self.results.assign(joint="all")[FILE_COLUMNS]
+        body = self.body_results()
+        return pd.concat([one, body], ignore_index=True) if len(body) else one
 
     def selection_table(self) -> pd.DataFrame:
         """Every selection's rows (``seed, dataset, candidate, fold, metric, value,
         chosen``): the contents of ``selection.csv``."""
         rows = [{"seed": s, **r} for (s, _), sel in self.selections.items() for r in sel.rows]
+        rows += self.body.selection_rows if self.body is not None else []
         cols = ["seed", "dataset", "candidate", "fold", "metric", "value", "chosen"]
         return pd.DataFrame(rows, columns=cols)
 
@@ -280,7 +300,10 @@ def evaluate(
     t0 = time.perf_counter()
     log = log if log is not None else (lambda *_: None)
     user = dict(data or {})
-    names = list(list_datasets() if datasets is None else datasets) + list(user)
+    names = list([*list_datasets(), *BODY_DATASETS] if datasets is None else datasets)
+    names += list(user)
+    body_names = [n for n in names if n in BODY_DATASETS and n not in user]
+    names = [n for n in names if n not in body_names]
     extra = dict(extra_methods or {})
     clash = sorted(set(extra) & set(METHODS))
     if clash:
@@ -434,6 +457,18 @@ def evaluate(
     out.results["horizon"] = out.results["horizon"].astype(str)
     out.calibration = pd.DataFrame(calib)
     out.per_trial = pd.DataFrame(sums)
+    # ---- the whole body (its own stages: networks, selection, methods)
+    body_methods = [m for m in meths if m in BODY_METHODS]
+    if body_names and body_methods:
+        try:
+            out.body = run_body(seed_list, body_methods, quick=quick, n_folds=n_folds,
+                                dims=dims, run=run)  # fmt: skip
+            timing += out.body.timings
+        except (DataNotFoundError, DataCorruptError) as exc:
+            out.skipped["cmu-body"] = str(exc)
+            log(f"skipped cmu-body: {exc}")
+    elif body_names:
+        log(f"skipped cmu-body: none of its methods {list(BODY_METHODS)} was asked for")
     out.timings = pd.DataFrame(timing, columns=["seed", "dataset", "stage", "seconds"])
     out.seconds = time.perf_counter() - t0
     return out

@@ -36,7 +36,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -310,8 +310,12 @@ def cached_selection(
     return path, None
 
 
-def save_selection(path: Path, sel: Selection) -> None:
-    """Write a selection atomically."""
+class _JSONable(Protocol):
+    def to_json(self) -> str: ...
+
+
+def save_selection(path: Path, sel: _JSONable) -> None:
+    """Write a selection (anything with ``to_json``) atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:

@@ -1,7 +1,8 @@
 """Filter objects in filterpy's style (numpy and scipy only; no torch).
 
 RLS-PAA with its MSEE (:class:`RLSPAAFilter` for the paper's Kronecker model,
-:class:`LinearRLSPAAFilter` for any measurement matrix, :class:`BaseRLSPAAFilter` for
+:class:`LinearRLSPAAFilter` for any measurement matrix, :class:`RLSPAABank` for many
+filters stepped together, :class:`BaseRLSPAAFilter` for
 any measurement model object), its options (:class:`RLSPAAConfig`), its measurement
 models (:mod:`nnrls.filters.models`), the MSEE representations
 (:mod:`nnrls.filters.msee`) and the pure step functions (:mod:`nnrls.filters.state`,
@@ -9,6 +10,7 @@ models (:mod:`nnrls.filters.models`), the MSEE representations
 :mod:`nnrls.predictors`.
 """
 
+from .bank import RLSPAABank
 from .base import BaseRLSPAAFilter
 from .batch import RLSPAABatchResult
 from .config import RLSPAAConfig
@@ -33,6 +35,7 @@ __all__ = [
     "LinearModel",
     "LinearRLSPAAFilter",
     "MeasurementModel",
+    "RLSPAABank",
     "RLSPAABatchResult",
     "RLSPAAConfig",
     "RLSPAAFilter",

@@ -106,3 +106,29 @@ def test_a_network_file_with_nan_weights_is_refused(tmp_path: Path) -> None:
     (tmp_path / "empty.npz").write_bytes(b"")
     with pytest.raises(ValueError, match=r"empty\.npz is not a readable nnrls network file"):
         MLPFeatureMap.load(tmp_path / "empty.npz")
+
+
+def test_the_whole_body_rows_reach_results_csv_with_a_joint_column(tmp_path: Path) -> None:
+    from ..conftest import require_data_dir
+
+    require_data_dir()
+    import pandas as pd
+
+    res = evaluate(["cmu-body", "ti"], ["const-velocity", "kalman-cv", "rls-paa-cv"],
+                   ["causal"], quick=True, progress=False, log=None)  # fmt: skip
+    write_reports(res, tmp_path)
+    df = pd.read_csv(tmp_path / "results.csv")
+    assert set(df[df.dataset == "ti"].joint) == {"all"}
+    body = df[df.dataset == "cmu-body"]
+    assert set(body.method) == {"const-velocity", "kalman-cv", "rls-paa-cv"}
+    assert {"all", "arms", "legs", "torso", "head"} <= set(body.joint)
+    mp = body[(body.metric == "mpjpe_cm") & (body.joint == "all")]
+    assert set(mp.horizon.astype(str)) == {"1", "2", "3", "all"}
+    assert (mp.value > 0).all() and np.isfinite(mp.value).all()
+    cov = body[body.metric == "coverage95"].value
+    assert ((cov >= 0) & (cov <= 1)).all()
+    sel = pd.read_csv(tmp_path / "selection.csv")
+    assert (sel.dataset == "cmu-body").any() and sel[sel.dataset == "cmu-body"].chosen.any()
+    assert (tmp_path / "body.csv").is_file()
+    # the one-joint tables do not mix the whole body in
+    assert "cmu-body" not in rep.table1(res).index

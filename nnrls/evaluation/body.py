@@ -1,0 +1,390 @@
+"""The whole-body evaluation: the ``cmu-body`` data set (31 joints, 120 Hz).
+
+The same protocol as the one-joint sets: the takes split by trial (80 % of each label's
+trials for training, seeded), the paper's smoothing, the causal protocol on the held-out
+trials. The whole-body semi-adaptable network (:class:`~nnrls.predictors.body.
+BodyRLSPredictor`) has its settings chosen by cross-validation grouped by trial on the
+training trials only: a network per fold trained on the fold's training trials, every
+adaptation setting of :data:`BODY_GRID` run on the fold's held-out trials, the setting
+with the lowest MPJPE over the folds chosen, and the per-horizon calibration scales taken
+from the chosen setting's held-out forecasts. The network of the test run is trained on
+all training trials.
+
+Scores (rows of ``results.csv`` with a ``joint`` column: a joint group or ``all``):
+``mpjpe_cm`` (mean per-joint position error, cm), ``msee_cm2`` (mean squared error per
+coordinate, cm^2), ``coverage95`` (share of the 95 % ellipsoids that hold the truth), per
+horizon and over all horizons, for every joint group of
+:data:`~nnrls.data.body.JOINT_GROUPS` and for the whole body.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray
+from ..data.body import JOINT_GROUPS, BodySet, BodyTrial, load_cmu_body
+from ..data.directory import cache_dir
+from ..features import MLPFeatureMap
+from ..gaussian import chi2_quantile, log_pdf_batch
+from ..predictors.body import (
+    BodyConstantVelocity,
+    BodyForecast,
+    BodyKalmanCV,
+    BodyPredictor,
+    BodyRLSPredictor,
+    body_windows,
+    smooth_body,
+)
+from ..training import __version__
+from .selection import GRID, QUICK_GRID, Adaptation, candidate_config, save_selection
+
+__all__ = [
+    "BODY_DATASETS",
+    "BODY_METHODS",
+    "BodySelection",
+    "body_folds",
+    "body_network",
+    "build_body_method",
+    "load_body",
+    "score_body",
+    "select_body",
+]
+
+#: Whole-body data sets of ``nnrls evaluate``.
+BODY_DATASETS = ("cmu-body",)
+#: The whole-body rows.
+BODY_METHODS = ("const-velocity", "kalman-cv", "nn-static", "rls-paa-cv")
+#: The network of the whole body (a candidate of :mod:`.selection`).
+BODY_CANDIDATE = "rel-residual"
+#: At most this many training windows (frame x joint) are used to train a network.
+MAX_WINDOWS = 20000
+#: The adaptation settings tried (the one-joint grid without its largest gain).
+BODY_GRID: tuple[Adaptation, ...] = tuple(a for a in GRID if a.gain <= 1.0)
+
+
+def load_body(seed: int, quick: bool = False) -> tuple[BodySet, BodySet]:
+    """The smoothed ``cmu-body`` set split by trial (a few trials with `quick`)."""
+    full = load_cmu_body()
+    smoothed = BodySet(
+        [BodyTrial(smooth_body(t.positions), t.label, t.trial_id, t.joints, t.fps,
+                   t.label_name, t.source, t.meta) for t in full],
+        full.name,
+    )  # fmt: skip
+    train, test = smoothed.split(0.8, seed=seed)
+    if quick:
+        train = BodySet(list(train)[:6], train.name)
+        test = BodySet(list(test)[:2], test.name)
+    return train, test
+
+
+def body_folds(train: BodySet, n_folds: int) -> list[tuple[list[int], list[int]]]:
+    """K folds of whole trials (scikit-learn's GroupKFold, groups: trial ids)."""
+    from sklearn.model_selection import GroupKFold
+
+    k = max(2, min(n_folds, len(train)))
+    idx = np.arange(len(train))
+    groups = [t.trial_id for t in train]
+    return [
+        ([int(i) for i in a], [int(i) for i in b])
+        for a, b in GroupKFold(n_splits=k).split(idx, groups=groups)
+    ]
+
+
+def body_network(
+    trials: BodySet, seed: int, epochs: int | None, tag: str, dims: tuple[int, int]
+) -> MLPFeatureMap:
+    """The shared network trained on the pooled joints' windows of `trials` (at most
+    :data:`MAX_WINDOWS`, drawn with `seed`; cached)."""
+    from ..training import train_cached
+
+    N, M = dims
+    S, X = body_windows(trials, N, M)
+    if len(S) > MAX_WINDOWS:
+        keep = np.sort(np.random.default_rng(seed).choice(len(S), MAX_WINDOWS, replace=False))
+        S, X = S[keep], X[keep]
+    net, _ = train_cached(
+        S, X, candidate_config(BODY_CANDIDATE, seed, epochs, N),
+        name=f"cmu-body-{tag}", meta={"dataset": "cmu-body", "fold": tag}, threads=1,
+    )  # fmt: skip
+    return net
+
+
+def gain_unit(net: MLPFeatureMap, trials: BodySet) -> float:
+    """1 / mean(phi^T phi) over the (subsampled) training windows."""
+    S, _ = body_windows(trials, net.n_past, net.horizon, stride=4)
+    phi = net.phi(S)
+    return float(1.0 / np.mean(np.sum(phi * phi, axis=1)))
+
+
+def rls_predictor(
+    net: MLPFeatureMap, a: Adaptation, train: BodySet, scales: Any = None
+) -> BodyRLSPredictor:
+    """The whole-body semi-adaptable network with setting `a`, fitted (W) on `train`."""
+    F0 = (a.gain if a.gain > 0 else 1e-9) * gain_unit(net, train)
+    pred = BodyRLSPredictor(net, F0=F0, lam1=a.lam1, reset=a.reset, scales=scales)
+    return pred.fit(train)
+
+
+def _run(pred: BodyPredictor, trials: BodySet) -> list[BodyForecast]:
+    return [pred.run_trial(t.positions, t.label) for t in trials]
+
+
+def _maha2(res: list[BodyForecast], horizon: int) -> FloatArray:
+    """Squared Mahalanobis distances (rows, M) of every valid (frame, joint)."""
+    out = []
+    for r in res:
+        e, C = r.errors[r.valid], r.covs[r.valid]
+        out.append(np.column_stack([
+            log_pdf_batch(e[:, 3 * h : 3 * h + 3], C[:, h]).maha2 for h in range(horizon)
+        ]))  # fmt: skip
+    return np.concatenate(out) if out else np.zeros((0, horizon))
+
+
+def _mpjpe_cm(res: list[BodyForecast]) -> float:
+    d = [np.linalg.norm(r.errors[r.valid].reshape(-1, 3), axis=1) for r in res]
+    return float(100.0 * np.mean(np.concatenate(d)))
+
+
+@dataclass(frozen=True)
+class BodySelection:
+    """The setting chosen for the whole body, its calibration and the whole table."""
+
+    adaptation: Adaptation
+    scales: tuple[float, ...]
+    rows: tuple[dict[str, Any], ...]
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> BodySelection:
+        d = json.loads(text)
+        return cls(Adaptation(**d["adaptation"]), tuple(d["scales"]), tuple(d["rows"]))
+
+
+def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: Any) -> Path:
+    """The cache file of a whole-body selection (keyed by data, grid and version)."""
+    h = hashlib.sha256()
+    for t in train:
+        h.update(t.trial_id.encode())
+        h.update(np.ascontiguousarray(t.positions).tobytes())
+    spec = {"data": h.hexdigest(), "folds": n_folds, "quick": quick, "seed": seed,
+            "dims": list(dims), "grid": [asdict(a) for a in _grid(quick)],
+            "windows": MAX_WINDOWS, "v": __version__}  # fmt: skip
+    key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
+    return cache_dir() / "selection" / f"cmu-body-{key}.json"
+
+
+def _grid(quick: bool) -> tuple[Adaptation, ...]:
+    return QUICK_GRID if quick else BODY_GRID
+
+
+def select_body(
+    train: BodySet,
+    fold_nets: dict[int, MLPFeatureMap],
+    n_folds: int,
+    quick: bool,
+    path: str | None = None,
+) -> BodySelection:
+    """Choose the adaptation setting and calibration on the training trials (see the
+    module); written to `path` (atomically) when given."""
+    folds = body_folds(train, n_folds)
+    rows: list[dict[str, Any]] = []
+    held: dict[Adaptation, list[list[BodyForecast]]] = {}
+    for f, (fit_idx, val_idx) in enumerate(folds):
+        fit = BodySet([train[i] for i in fit_idx], train.name)
+        val = BodySet([train[i] for i in val_idx], train.name)
+        for a in _grid(quick):
+            res = _run(rls_predictor(fold_nets[f], a, fit), val)
+            held.setdefault(a, []).append(res)
+            rows.append({"dataset": "cmu-body", "candidate": f"{BODY_CANDIDATE} {a.label}",
+                         "fold": f, "metric": "mpjpe_cm", "value": _mpjpe_cm(res)})  # fmt: skip
+    score = {a: float(np.mean([_mpjpe_cm(r) for r in rs])) for a, rs in held.items()}
+    best = min(score, key=lambda a: score[a])
+    d2 = np.concatenate([_maha2(r, fold_nets[0].horizon) for r in held[best]])
+    scales = np.clip(np.quantile(d2, 0.95, axis=0) / chi2_quantile(0.95, 3), 1e-6, 1e6)
+    for r in rows:
+        r["chosen"] = r["candidate"] == f"{BODY_CANDIDATE} {best.label}"
+    sel = BodySelection(best, tuple(float(s) for s in scales), tuple(rows))
+    if path is not None:
+        save_selection(Path(path), sel)
+    return sel
+
+
+def cached_body_selection(path: Path) -> BodySelection | None:
+    """The selection stored at `path`, if it is there and readable."""
+    if not path.is_file():
+        return None
+    try:
+        return BodySelection.from_json(path.read_text())
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def build_body_method(
+    method: str,
+    net: MLPFeatureMap,
+    train: BodySet,
+    selection: BodySelection,
+    seed: int = 0,
+) -> BodyPredictor:
+    """A whole-body method fitted on the training trials."""
+    N, M = net.n_past, net.horizon
+    if method == "const-velocity":
+        return BodyConstantVelocity(n_past=N, horizon=M).fit(train)
+    if method == "kalman-cv":
+        return BodyKalmanCV(n_past=N, horizon=M).fit(train, seed=seed)
+    if method == "nn-static":
+        pred = rls_predictor(net, Adaptation(0.0, 1.0, "trial"), train)
+        pred.name = "nn-static"
+        return pred
+    if method == "rls-paa-cv":
+        return rls_predictor(net, selection.adaptation, train, scales=selection.scales)
+    raise ValueError(f"unknown whole-body method {method!r}; choose from {list(BODY_METHODS)}")
+
+
+def score_body(
+    results: list[BodyForecast], joints: tuple[str, ...], horizon: int
+) -> list[dict[str, Any]]:
+    """Rows ``{horizon, joint, metric, value}``: MPJPE, MSEE and coverage per horizon
+    and overall, for each joint group and the whole body."""
+    groups = {"all": list(range(len(joints)))}
+    for g, names in JOINT_GROUPS.items():
+        groups[g] = [joints.index(n) for n in names if n in joints]
+    q = chi2_quantile(0.95, 3)
+    E = np.concatenate([r.errors for r in results]) * 100.0  # (K, J, 3M) cm
+    V = np.concatenate([r.valid for r in results])
+    d2 = np.concatenate([_maha2_full(r, horizon) for r in results])  # (K, J, M)
+    steps = np.concatenate([r.step_seconds for r in results])
+    rows: list[dict[str, Any]] = []
+    for g, idx in groups.items():
+        if not idx:
+            continue
+        e, v, m = E[:, idx], V[:, idx], d2[:, idx]
+        eh = e[v].reshape(-1, horizon, 3)  # (rows, M, 3)
+        mh = m[v]
+        norms = np.linalg.norm(eh, axis=2)
+        for h in [*range(1, horizon + 1), "all"]:
+            sl = slice(None) if h == "all" else slice(int(h) - 1, int(h))
+            for metric, value in (
+                ("mpjpe_cm", np.mean(norms[:, sl])),
+                ("msee_cm2", np.mean(eh[:, sl] ** 2)),
+                ("coverage95", np.mean(mh[:, sl] <= q)),
+            ):
+                rows.append({"horizon": h, "joint": g, "metric": metric, "value": float(value)})
+    rows.append({"horizon": "all", "joint": "all", "metric": "step_us",
+                 "value": float(np.median(steps) * 1e6)})  # fmt: skip
+    return rows
+
+
+def _maha2_full(r: BodyForecast, horizon: int) -> FloatArray:
+    K, J, _ = r.errors.shape
+    out = np.full((K, J, horizon), np.nan)
+    e = r.errors[r.valid]
+    C = r.covs[r.valid]
+    for h in range(horizon):
+        out[r.valid, h] = log_pdf_batch(e[:, 3 * h : 3 * h + 3], C[:, h]).maha2
+    return out
+
+
+# ---------------------------------------------------------------------- the stage
+def _network_task(trials: BodySet, seed: int, epochs: int | None, tag: str, dims: Any) -> Any:
+    return body_network(trials, seed, epochs, tag, dims)
+
+
+def _selection_task(
+    train: BodySet, fold_nets: dict[int, MLPFeatureMap], n_folds: int, quick: bool, path: str
+) -> BodySelection:
+    return select_body(train, fold_nets, n_folds, quick, path)
+
+
+def _method_task(
+    method: str,
+    net: MLPFeatureMap,
+    train: BodySet,
+    test: BodySet,
+    selection: BodySelection,
+    seed: int,
+) -> tuple[list[dict[str, Any]], list[BodyForecast]]:
+    pred = build_body_method(method, net, train, selection, seed=seed)
+    res = _run(pred, test)
+    return score_body(res, test.joints, net.horizon), res
+
+
+@dataclass
+class BodyRun:
+    """What the whole-body stage produced (first seed's forecasts for the figures)."""
+
+    rows: list[dict[str, Any]]
+    selection_rows: list[dict[str, Any]]
+    forecasts: dict[str, list[BodyForecast]]
+    test: BodySet | None
+    timings: list[dict[str, Any]]
+
+
+def run_body(
+    seeds: tuple[int, ...],
+    methods: list[str],
+    *,
+    quick: bool,
+    n_folds: int,
+    dims: tuple[int, int],
+    run: dict[str, Any],
+) -> BodyRun:
+    """The whole-body evaluation for every seed (networks, selection, methods), each
+    stage's tasks run in parallel by :func:`~nnrls.evaluation.tasks.run_tasks`."""
+    from .tasks import run_tasks
+
+    epochs = 5 if quick else None
+    sets = {s: load_body(s, quick) for s in seeds}
+    net_tasks: list[tuple[Any, ...]] = []
+    paths: dict[int, Path] = {}
+    cached: dict[int, BodySelection | None] = {}
+    for s, (train, _) in sets.items():
+        net_tasks.append((train, s, epochs, "all", dims))
+        paths[s] = selection_path(train, n_folds, quick, s, dims)
+        cached[s] = cached_body_selection(paths[s])
+        if cached[s] is None:
+            for f, (fit_idx, _) in enumerate(body_folds(train, n_folds)):
+                fit = BodySet([train[i] for i in fit_idx], train.name)
+                net_tasks.append((fit, s, epochs, f"fold{f}", dims))
+    net_out = run_tasks(_network_task, net_tasks, desc="whole-body networks", **run)
+    timings: list[dict[str, Any]] = []
+    nets: dict[int, MLPFeatureMap] = {}
+    folds: dict[int, dict[int, MLPFeatureMap]] = {s: {} for s in seeds}
+    for (_, s, _, tag, _), (net, sec) in zip(net_tasks, net_out, strict=True):
+        timings.append({"seed": s, "dataset": "cmu-body", "stage": "networks", "seconds": sec})
+        if tag == "all":
+            nets[s] = net
+        else:
+            folds[s][int(tag[4:])] = net
+    todo = [s for s in seeds if cached[s] is None]
+    sel_out = run_tasks(
+        _selection_task,
+        [(sets[s][0], folds[s], n_folds, quick, str(paths[s])) for s in todo],
+        desc="whole-body selection",
+        **run,
+    )
+    sels = {s: c for s, c in cached.items() if c is not None}
+    for s, (sel, sec) in zip(todo, sel_out, strict=True):
+        sels[s] = sel
+        timings.append({"seed": s, "dataset": "cmu-body", "stage": "selection", "seconds": sec})
+    tasks = [(m, nets[s], *sets[s], sels[s], s) for s in seeds for m in methods]
+    out = run_tasks(_method_task, tasks, desc="whole-body methods", **run)
+    rows: list[dict[str, Any]] = []
+    forecasts: dict[str, list[BodyForecast]] = {}
+    for (m, *_, s), ((r, res), sec) in zip(tasks, out, strict=True):
+        base = {"seed": s, "dataset": "cmu-body", "method": m, "protocol": "causal",
+                "axis": "all"}  # fmt: skip
+        rows += [{**base, **x} for x in r]
+        timings.append({"seed": s, "dataset": "cmu-body", "stage": m, "seconds": sec})
+        if s == seeds[0]:
+            forecasts[m] = res
+    sel_rows = [{"seed": s, **r} for s in seeds for r in sels[s].rows]
+    return BodyRun(rows, sel_rows, forecasts, sets[seeds[0]][1], timings)

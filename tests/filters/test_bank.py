@@ -1,0 +1,107 @@
+"""The bank of filters against J separate RLSPAAFilters, and its contract."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from nnrls.filters import (
+    FilterDivergenceError,
+    FilterResetWarning,
+    RLSPAABank,
+    RLSPAAConfig,
+    RLSPAAFilter,
+)
+
+CONFIGS = {
+    "default": RLSPAAConfig(lam1=0.99, var_w=1e-3),
+    "paper": RLSPAAConfig.paper(lam1=0.99, var_w=1e-3),
+    "off": RLSPAAConfig(lam1=0.995, var_w=1e-3, msee="off"),
+    "no-drift": RLSPAAConfig.paper(var_w=1e-3, drift=False, window=4),
+}
+
+
+def data(J: int, T: int, n: int = 12, m: int = 9, seed: int = 0) -> tuple[np.ndarray, ...]:
+    g = np.random.default_rng(seed)
+    phis = np.abs(g.normal(size=(T, J, n)))
+    phis[..., -1] = 1.0
+    phis[..., :3] = 0.0  # dead units
+    thetas = g.normal(scale=0.5, size=(J, m, n))
+    zs = np.einsum("jmn,tjn->tjm", thetas, phis) + 0.01 * g.normal(size=(T, J, m))
+    masks = g.random((T, J)) > 0.1
+    return zs, phis, masks
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_bank_equals_separate_filters(name: str) -> None:
+    cfg = CONFIGS[name]
+    J, T = 5, 400
+    zs, phis, masks = data(J, T)
+    theta0 = np.random.default_rng(9).normal(size=(J, 9, 12)) * 0.1
+    bank = RLSPAABank(J, 12, 9, theta=theta0, config=cfg)
+    singles = [RLSPAAFilter(12, 9, theta=theta0[j], config=cfg) for j in range(J)]
+    for t in range(T):
+        bank.step(zs[t], phis[t], mask=masks[t])
+        for j, f in enumerate(singles):
+            f.step(zs[t, j] if masks[t, j] else None, phis[t, j])
+    mean, cov = bank.predict_measurement(phis[-1])
+    for j, f in enumerate(singles):
+        m1, c1 = f.predict_measurement(phis[-1, j])
+        scale = np.abs(f.theta).max()
+        np.testing.assert_allclose(bank.theta[j], f.theta, rtol=1e-12, atol=1e-12 * scale)
+        np.testing.assert_allclose(mean[j], m1, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cov[j], c1, rtol=1e-10, atol=1e-15)
+        np.testing.assert_allclose(bank.F[j], f.F, rtol=1e-9, atol=1e-12 * np.abs(f.F).max())
+        assert bank.k[j] == f.k
+
+
+def test_a_bank_of_one_is_the_single_filter() -> None:
+    zs, phis, _ = data(1, 200, seed=2)
+    bank = RLSPAABank(1, 12, 9, var_w=1e-3)
+    f = RLSPAAFilter(12, 9, var_w=1e-3)
+    for t in range(200):
+        bank.step(zs[t], phis[t])
+        f.step(zs[t, 0], phis[t, 0])
+    np.testing.assert_allclose(bank.theta[0], f.theta, rtol=1e-12, atol=1e-14)
+    assert bank.y is not None and f.y is not None
+    np.testing.assert_allclose(bank.y[0], f.y, rtol=1e-10, atol=1e-14)
+
+
+def test_bad_input_is_refused_and_changes_nothing() -> None:
+    zs, phis, _ = data(3, 5)
+    bank = RLSPAABank(3, 12, 9, var_w=1e-3)
+    bank.step(zs[0], phis[0])
+    before = pickle.dumps(bank.state)
+    z = zs[1].copy()
+    z[1] = np.nan
+    with pytest.raises(ValueError, match="pass mask="):
+        bank.step(z, phis[1])
+    with pytest.raises(ValueError, match=r"phi must have shape \(3, 12\)"):
+        bank.step(zs[1], phis[1][:, :5])
+    with pytest.raises(ValueError, match="mask must be a boolean"):
+        bank.step(zs[1], phis[1], mask=[1, 0, 1])
+    assert pickle.dumps(bank.state) == before
+    bank.step(z, phis[1], mask=np.array([True, False, True]))  # the NaN joint is masked
+    assert bank.k.tolist() == [2, 1, 2]
+    with pytest.raises(ValueError, match="msee"):
+        RLSPAABank(2, 3, 3, msee="dense")
+
+
+def test_divergence_raises_or_resets_the_joint() -> None:
+    zs, phis, _ = data(2, 3)
+    bank = RLSPAABank(2, 12, 9, config=RLSPAAConfig.paper(var_w=1e-3))
+    huge = phis[0].copy()
+    huge[1] *= 1e200
+    with pytest.raises(FilterDivergenceError, match=r"filters \[1\]"):
+        bank.step(zs[0], huge)
+    assert bank.k.tolist() == [0, 0]
+    reset = RLSPAABank(2, 12, 9, config=RLSPAAConfig.paper(var_w=1e-3, on_divergence="reset"))
+    with pytest.warns(FilterResetWarning, match="reset"):
+        reset.step(zs[0], huge)
+    assert reset.k.tolist() == [1, 0] and np.isfinite(reset.theta).all()
+    twin = pickle.loads(pickle.dumps(reset))
+    twin.step(zs[1], phis[1])
+    reset.step(zs[1], phis[1])
+    np.testing.assert_array_equal(twin.theta, reset.theta)
