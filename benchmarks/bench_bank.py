@@ -11,6 +11,7 @@ rounds, process CPU time, one BLAS thread):
   predictor's arithmetic: the features of all J windows by one batched forward pass
   of a 40-40 network, the bank step and the forecasts with their covariances
   (against J per-joint feature calls, J steps and J forecasts);
+* ``compiled bank``: the same frame with the bank's compiled backend (numba);
 * the single filter's step without the MSEE.
 
 Prints a table and writes JSON.
@@ -30,6 +31,7 @@ from threadpoolctl import threadpool_limits
 
 from nnrls.features import MLPFeatureMap
 from nnrls.filters import RLSPAABank, RLSPAAConfig, RLSPAAFilter
+from nnrls.filters.config import Backend
 
 N_FEAT, M_OUT, N_IN = 41, 9, 11
 
@@ -65,6 +67,23 @@ def variants(J: int, steps: int) -> dict[str, Callable[[int], None]]:
 
         out[f"bank, {label}"] = bank_step
         out[f"separate, {label}"] = separate
+    try:
+        import numba  # noqa: F401
+
+        backends: tuple[Backend, ...] = ("numpy", "compiled")
+    except ImportError:  # pragma: no cover - depends on the environment
+        backends = ("numpy",)
+    for backend in backends[1:]:
+        for preset, cfg in (("paper", RLSPAAConfig.paper(var_w=1e-4, backend=backend)),
+                            ("default", RLSPAAConfig(var_w=1e-4, backend=backend))):  # fmt: skip
+            cbank = RLSPAABank(J, N_FEAT, M_OUT, config=cfg)
+
+            def frame_compiled(i: int, cbank: RLSPAABank = cbank) -> None:
+                phi = net.phi(S[i])
+                cbank.step(zs[i], phi)
+                cbank.predict_measurement(phi)
+
+            out[f"frame ({preset}: features, step, forecast), compiled bank"] = frame_compiled
     for preset, cfg in (("paper", RLSPAAConfig.paper(var_w=1e-4)),
                         ("default", RLSPAAConfig(var_w=1e-4))):  # fmt: skip
         fbank = RLSPAABank(J, N_FEAT, M_OUT, config=cfg)
@@ -133,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
             f"31 joints, a whole frame, {preset} settings: bank {a:.0f} us against "
             f"separate {b:.0f} us ({b / a:.1f} times faster; goal <= 600 us, >= 3 times)"
         )
+        c = d.get(f"frame ({preset}: features, step, forecast), compiled bank")
+        if c is not None:
+            print(f"  the same with the compiled bank: {c:.0f} us (goal <= 200 us)")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": platform.platform(), "rows": rows}, indent=1) + "\n")

@@ -208,12 +208,23 @@ class MLPFeatureMap(FeatureMap):
         if self.targets != "absolute" and self.n_outputs % 3:
             raise ValueError(f"targets={self.targets!r} needs 3M outputs")
 
-    def _features(self, s: FloatArray) -> FloatArray:
+    def network_input(self, s: Any) -> FloatArray:
+        """What the first layer reads: the window(s) transformed (``inputs``) and
+        normalised, (B, width) for a batch or (width,) for one window."""
+        arr, single = self._check(s)
+        h = self._network_input(arr)
+        return h[0] if single else h
+
+    def _network_input(self, s: FloatArray) -> FloatArray:
         h = transform_inputs(s, self.n_past, self.inputs)
         if self.input_mean is not None:
             h = h - self.input_mean
         if self.input_scale is not None:
             h = h / self.input_scale
+        return h
+
+    def _features(self, s: FloatArray) -> FloatArray:
+        h = self._network_input(s)
         for W, b in self.hidden:
             h = _act(self.activation, h @ W + b)
         return np.column_stack([h, np.ones(h.shape[0])])

@@ -42,6 +42,7 @@ from ..predictors.body import (
     smooth_body,
 )
 from ..training import __version__
+from .methods import BACKEND
 from .selection import GRID, QUICK_GRID, Adaptation, candidate_config, save_selection
 
 __all__ = [
@@ -127,7 +128,7 @@ def rls_predictor(
 ) -> BodyRLSPredictor:
     """The whole-body semi-adaptable network with setting `a`, fitted (W) on `train`."""
     F0 = (a.gain if a.gain > 0 else 1e-9) * gain_unit(net, train)
-    pred = BodyRLSPredictor(net, F0=F0, lam1=a.lam1, reset=a.reset, scales=scales)
+    pred = BodyRLSPredictor(net, F0=F0, lam1=a.lam1, reset=a.reset, scales=scales, backend=BACKEND)
     return pred.fit(train)
 
 

@@ -16,14 +16,23 @@ Examples
 
 from __future__ import annotations
 
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from ..data import TrajectorySet, prepare
 from ..data.glitches import mark_glitches
 from ..predictors import Predictor
-from .methods import METHODS, RECOMMENDED, SHARED_FITS, build_method
+from .methods import METHODS, SELECTED, SHARED_FITS, build_method
 from .runner import _candidate_task, _fit_task, _networks_task, _selection_task, run_tasks
-from .selection import CANDIDATES, PARTNERS, Selection, cached_selection, fold_indices
+from .selection import (
+    CANDIDATES,
+    PARTNERS,
+    Selection,
+    cached_selection,
+    fold_indices,
+    save_selection,
+)
 
 __all__ = ["fit_method"]
 
@@ -59,7 +68,7 @@ def fit_method(
     selection: Selection | None = None
     cand_tasks: list[tuple[str, str, tuple[Any, ...]]] = []
     cached: tuple[str, Selection | None] = ("", None)
-    if method in RECOMMENDED:
+    if method in SELECTED:
         path, sel = cached_selection(label, train, n_folds, quick, seed, dims)
         cached = (str(path), sel)
         for c in CANDIDATES:
@@ -87,23 +96,26 @@ def fit_method(
     nets.candidates["paper"] = nets.rls
     wanted = sorted(
         {f for f in SHARED_FITS if f == method}
-        | (set(PARTNERS) if method in RECOMMENDED else set())
+        | (set(PARTNERS) if method in SELECTED else set())
         | ({"kalman-cv"} if method.startswith("particle") else set())
     )
     fit_out = run_tasks(
         _fit_task, [(f, train, quick, dims) for f in wanted], desc="shared fits", **run
     )
     fits = {f: value for f, (value, _) in zip(wanted, fit_out, strict=True)}
-    if method in RECOMMENDED:
+    if method in SELECTED:
         selection = cached[1]
         if selection is None:
-            ((selection, _),) = run_tasks(
+            kalman = {p: fits[p] for p in PARTNERS}
+            (sel, _), ((online, rows), _) = run_tasks(
                 _selection_task,
-                [(label, train, fold_nets, {p: fits[p] for p in PARTNERS}, n_folds, quick,
-                  cached[0])],
+                [(part, label, train, fold_nets, kalman, n_folds, quick)
+                 for part in ("rls", "online")],
                 desc="selection",
                 **run,
             )  # fmt: skip
+            selection = replace(sel, rows=sel.rows + tuple(rows), online=online)
+            save_selection(Path(cached[0]), selection)
     pred = build_method(
         method, nets, train, seed=seed, quick=quick, fits=fits, selection=selection
     )

@@ -31,6 +31,7 @@ from ..predictors import (
     identifier_network,
 )
 from ..training import PAPER_CONFIG, TrainConfig, train_cached
+from .online_selection import LAYERS, online_predictor
 from .selection import ONLINE_STEP, Selection, selected_network_predictor
 
 __all__ = [
@@ -141,6 +142,13 @@ class Setting:
         pred.calibrate(sel.scales)
         return pred
 
+    def online(self, kind: str, adapt: int | str) -> Predictor:
+        """The MEKF, SGD or Adam row on the paper's network, with the selected setting."""
+        params = self.selected().online.get(kind)
+        if params is None:
+            raise ValueError(f"the selection has no setting for {kind!r}")
+        return online_predictor(kind, self.nets.rls, params, self.train, adapt)
+
     def kalman(self, model: str) -> KalmanPredictor:
         """A fitted Kalman filter of `model` ("cv" or "ca"): the shared fit, copied."""
         key = f"kalman-{model}"
@@ -187,6 +195,10 @@ class Method:
     recommended: bool = False
     #: whether it runs with history N and horizon M (the identifier steps whole windows)
     supports: Callable[[int, int], bool] = lambda N, M: True
+    #: its settings come from the data set's selection (cross-validated)
+    selected: bool = False
+    #: run when no methods are named (False: only on request, e.g. ``--methods``)
+    default: bool = True
 
 
 _LIST = [
@@ -229,6 +241,39 @@ _LIST = [
         ).calibrate(s.selected().mix_scales),
         keep_trials=True,
         recommended=True,
+    ),
+    Method(
+        "mekf",
+        f"MEKF (EKF with forgetting, node-decoupled) on the network's last {LAYERS} "
+        "layers; gain and forgetting cross-validated",
+        lambda s: s.online("mekf", LAYERS),
+        selected=True,
+    ),
+    Method(
+        "mekf-last",
+        "MEKF on the network's last layer only (what adapting a second layer adds); "
+        "gain and forgetting cross-validated",
+        lambda s: s.online("mekf-last", 1),
+        selected=True,
+    ),
+    Method(
+        "mekf-all",
+        "MEKF on every layer of the network (on request: slow); the mekf row's settings",
+        lambda s: s.online("mekf", "all"),
+        selected=True,
+        default=False,
+    ),
+    Method(
+        "sgd",
+        f"online SGD on the network's last {LAYERS} layers; learning rate cross-validated",
+        lambda s: s.online("sgd", LAYERS),
+        selected=True,
+    ),
+    Method(
+        "adam",
+        f"online Adam on the network's last {LAYERS} layers; learning rate cross-validated",
+        lambda s: s.online("adam", LAYERS),
+        selected=True,
     ),
     Method(
         "identifier",
@@ -311,6 +356,10 @@ KEEP_TRIALS = tuple(m.name for m in _LIST if m.keep_trials)
 BASELINES = tuple(m.name for m in _LIST if m.baseline)
 #: The recommended methods (they need the data set's :class:`~.selection.Selection`).
 RECOMMENDED = tuple(m.name for m in _LIST if m.recommended)
+#: Every method that needs the selection.
+SELECTED = tuple(m.name for m in _LIST if m.recommended or m.selected)
+#: The methods run when none are named.
+DEFAULT_METHODS = tuple(m.name for m in _LIST if m.default)
 
 
 def build_method(

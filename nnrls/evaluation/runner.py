@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import pandas as pd
@@ -40,15 +41,17 @@ from .body import BODY_DATASETS, BODY_METHODS, BodyRun, run_body
 from .methods import (
     ADAPTIVE_NETWORKS,
     BACKEND,
+    DEFAULT_METHODS,
     KEEP_TRIALS,
     METHODS,
-    RECOMMENDED,
+    SELECTED,
     SHARED_FITS,
     Networks,
     build_method,
     train_networks,
 )
 from .metrics import coverage_curve, score_trials, usable
+from .online_selection import select_online
 from .selection import (
     CANDIDATES,
     PARTNERS,
@@ -171,7 +174,7 @@ def _estimate(
         w = make_windows(trials, N, M, smooth=False)
         cfg = candidate_config(c, seed, epochs, N)
         missing += not cache_path(w.S, w.X, cfg, name=f"{name}-{c}-{tag}").is_file()
-    per_net, per_sel, per_method = (2.0, 10.0, 0.5) if quick else (12.0, 70.0, 2.5)
+    per_net, per_sel, per_method = (2.0, 15.0, 0.5) if quick else (12.0, 150.0, 3.5)
     seconds = (missing * per_net + selections * per_sel + methods * per_method) / max(jobs, 1)
     log(
         f"estimated time: about {max(1, round(seconds / 60))} min ({missing} networks to "
@@ -193,19 +196,22 @@ def _candidate_task(*args: Any) -> Any:
 
 
 def _selection_task(
+    part: str,
     dataset: str,
     train: TrajectorySet,
     fold_nets: dict[tuple[str, int], Any],
     kalman: dict[str, Any],
     n_folds: int,
     quick: bool,
-    path: str,
-) -> Selection:
-    from pathlib import Path
-
-    sel = select(dataset, train, fold_nets, kalman, n_folds=n_folds, quick=quick, backend=BACKEND)
-    save_selection(Path(path), sel)
-    return sel
+) -> Any:
+    """One half of a data set's selection: ``"rls"`` (the recommended methods'
+    :func:`select`) or ``"online"`` (MEKF, SGD and Adam: :func:`select_online`), run as
+    separate tasks so that the two workers share the load."""
+    if part == "rls":
+        return select(dataset, train, fold_nets, kalman, n_folds=n_folds, quick=quick,
+                      backend=BACKEND)  # fmt: skip
+    paper = {f: fold_nets[("paper", f)] for f in range(len(fold_indices(train, n_folds)))}
+    return select_online(dataset, train, paper, fold_indices(train, n_folds), quick)
 
 
 def _method_task(
@@ -308,7 +314,7 @@ def evaluate(
     clash = sorted(set(extra) & set(METHODS))
     if clash:
         raise ValueError(f"extra_methods must not reuse built-in names: {clash}")
-    meths = list(methods or METHODS) + list(extra)
+    meths = list(methods or DEFAULT_METHODS) + list(extra)
     seed_list = tuple(int(s) for s in (seeds if seeds else [seed]))
     dims = (int(n_past), int(horizon))
     for m in meths:
@@ -351,7 +357,7 @@ def evaluate(
     # ---- stage 2: networks (the paper's; the selection's candidates and folds)
     epochs = 5 if quick else None
     n_folds = 2 if quick else folds
-    wants_cv = any(m in RECOMMENDED for m in meths)
+    wants_cv = any(m in SELECTED for m in meths)
     cached: dict[tuple[int, str], tuple[str, Selection | None]] = {}
     cand_tasks: list[tuple[tuple[int, str], str, str, tuple[Any, ...]]] = []
     for key in keys if wants_cv else []:
@@ -416,9 +422,10 @@ def evaluate(
     # ---- stage 4: the selection (cross-validation on the training trials only)
     sel_keys = [key for key in keys if wants_cv and cached[key][1] is None]
     sel_args = [
-        (key[1], sets[key][0], fold_nets[key], {p: fits[key][p] for p in PARTNERS},
-         n_folds, quick, cached[key][0])
+        (part, key[1], sets[key][0], fold_nets[key], {p: fits[key][p] for p in PARTNERS},
+         n_folds, quick)
         for key in sel_keys
+        for part in ("rls", "online")
     ]  # fmt: skip
     sel_out = run_tasks(
         _selection_task,
@@ -430,9 +437,14 @@ def evaluate(
         sel = cached[key][1]
         if sel is not None:
             out.selections[key] = sel
-    for key, (sel, sec) in zip(sel_keys, sel_out, strict=True):
+    for i, key in enumerate(sel_keys):
+        (sel, sec), ((online, online_rows), sec_online) = sel_out[2 * i], sel_out[2 * i + 1]
+        sel = replace(sel, rows=sel.rows + tuple(online_rows), online=online)
+        save_selection(Path(cached[key][0]), sel)
         out.selections[key] = sel
         timing.append({"seed": key[0], "dataset": key[1], "stage": "selection", "seconds": sec})
+        timing.append({"seed": key[0], "dataset": key[1], "stage": "selection (online)",
+                       "seconds": sec_online})  # fmt: skip
     # ---- stage 5: methods
     tasks = [
         (name, m, nets[(s, name)], *sets[(s, name)], list(protocols), s, quick, fits[(s, name)],

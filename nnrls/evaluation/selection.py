@@ -34,7 +34,7 @@ import json
 import os
 import warnings
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -48,6 +48,7 @@ from ..gaussian import chi2_quantile, log_pdf_batch
 from ..predictors import KalmanPredictor, MixturePredictor, Predictor, SemiAdaptivePredictor
 from ..predictors.base import TrialResult
 from ..training import PAPER_CONFIG, TrainConfig, __version__, train_cached
+from .online_selection import MAX_FRAMES, ONLINE_GRID, QUICK_ONLINE_GRID
 
 __all__ = [
     "CANDIDATES",
@@ -242,6 +243,8 @@ class Selection:
     mix_scales: tuple[float, ...]
     rows: tuple[dict[str, Any], ...]
     partner: str = "kalman-cv"
+    #: the settings of the rows that adapt more layers (:mod:`.online_selection`)
+    online: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def to_json(self) -> str:
         d = asdict(self)
@@ -259,6 +262,7 @@ class Selection:
             tuple(d["mix_scales"]),
             tuple(d["rows"]),
             str(d.get("partner", "kalman-cv")),
+            {k: dict(v) for k, v in d.get("online", {}).items()},
         )
 
 
@@ -282,6 +286,7 @@ def _cache_key(
         "forgetting": FORGETTING,
         "partners": PARTNERS,
         "online": ONLINE_STEP,
+        "layers": [ONLINE_GRID, QUICK_ONLINE_GRID, MAX_FRAMES],
         "v": __version__,
     }
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]

@@ -263,6 +263,13 @@ class RLSPAABank:
             W,
             np.diag(R0).copy() if np.count_nonzero(R0 - np.diag(np.diag(R0))) == 0 else None,
         )
+        self._compiled: Any = None
+        self._state: BankState | None = None
+        self._bufs: FloatArray = np.zeros((0, 0))
+        if cfg.backend == "compiled":
+            from .bank_compiled import CompiledBank
+
+            self._compiled = CompiledBank(m, n, cfg.window, self.consts)
         self.state = self._initial()
         self.y: FloatArray | None = None
         self.S: FloatArray | None = None
@@ -295,6 +302,21 @@ class RLSPAABank:
         return replace(state, **parts)
 
     # ------------------------------------------------------------------ views
+    @property
+    def state(self) -> BankState:
+        """The state of every filter (:class:`BankState`; with the compiled backend,
+        views of its buffers)."""
+        if self._state is None:
+            self._state = BankState(**self._compiled.unpack(self._bufs))
+        return self._state
+
+    @state.setter
+    def state(self, value: BankState) -> None:
+        self._state = value
+        if self._compiled is not None:
+            self._bufs = self._compiled.pack(value)
+            self._state = None
+
     @property
     def theta(self) -> FloatArray:
         return self.state.theta
@@ -342,26 +364,43 @@ class RLSPAABank:
         """Predict and update every filter: z (J, m), phi (J, n); `mask` (J,) of bool
         marks the joints observed this frame (the others get the time update only)."""
         Z, P, act = self._check(z, phi, mask)
+        if self._compiled is not None and act.all():
+            self._compiled_step(Z, P)
+            return
         with np.errstate(over="ignore", invalid="ignore"):  # the health check decides
             new, out = bank_step(self.state, self.consts, Z, P, act)
         bad = _unhealthy(out, new, act, self.consts.msee)
         if bad.any():
-            joints = np.flatnonzero(bad).tolist()
-            if self.config.on_divergence == "raise":
-                raise FilterDivergenceError(
-                    f"RLS-PAA bank: the step of filters {joints} failed its health check "
-                    "(denominator, innovation or covariance not finite); the bank is left "
-                    "at its last good step"
-                )
-            warnings.warn(
-                f"RLS-PAA bank: filters {joints} diverged and were reset",
-                FilterResetWarning,
-                stacklevel=2,
-            )
+            self._diverged(bad)
             new = self._initial(new, bad)
-            self.n_resets += len(joints)
         self.state = new
         self.y, self.S, self.K = out.innovation, out.S, out.K
+
+    def _compiled_step(self, Z: FloatArray, P: FloatArray) -> None:
+        cb = self._compiled
+        outs, bad = cb.step(self._bufs, Z, P)
+        if bad.any():
+            self._diverged(bad)
+            fresh = cb.pack(self._initial())
+            outs[bad] = fresh[bad]
+        self._bufs, self._state = outs, None
+        self.y, self.S, self.K = cb.outputs(outs)
+
+    def _diverged(self, bad: Any) -> None:
+        """Raise (state unchanged) or warn, by ``on_divergence``; counts the resets."""
+        joints = np.flatnonzero(bad).tolist()
+        if self.config.on_divergence == "raise":
+            raise FilterDivergenceError(
+                f"RLS-PAA bank: the step of filters {joints} failed its health check "
+                "(denominator, innovation or covariance not finite); the bank is left "
+                "at its last good step"
+            )
+        warnings.warn(
+            f"RLS-PAA bank: filters {joints} diverged and were reset",
+            FilterResetWarning,
+            stacklevel=3,
+        )
+        self.n_resets += len(joints)
 
     def predict_measurement(self, phi: Any) -> tuple[FloatArray, FloatArray]:
         """Forecasts (J, m) and their MSEE (J, m, m) for features phi (J, n)."""

@@ -6,7 +6,9 @@ covariance from the positions observed so far in a trial. The semi-adaptable net
 baselines are the identifier-based algorithm, Kalman and particle filters on the
 kinematic models of :mod:`nnrls.predictors.kinematics`, the network without adaptation
 and constant-velocity extrapolation; :class:`MixturePredictor` mixes any of them by
-their predictive likelihoods. :meth:`Predictor.run_trial` runs the protocols.
+their predictive likelihoods; :class:`MEKFPredictor` and :class:`OnlineGradientPredictor`
+adapt more than the last layer; :mod:`nnrls.predictors.body` forecasts whole bodies.
+:meth:`Predictor.run_trial` runs the protocols.
 """
 
 from .base import PROTOCOLS, Predictor, Protocol, TrialResult, residual_covariance
@@ -14,6 +16,7 @@ from .identifier import IdentifierPredictor, identifier_network, identifier_weig
 from .kalman import KalmanPredictor, innovation_loglik
 from .kinematics import KinematicModel, gaussian_forecast, kinematic_model
 from .mixture import MixturePredictor
+from .online_nn import MEKFPredictor, OnlineGradientPredictor
 from .particle import ParticlePredictor, systematic_resample
 from .persist import load_predictor
 from .semi_adaptive import AdaptiveLinearPredictor, SemiAdaptivePredictor
@@ -26,7 +29,9 @@ __all__ = [
     "IdentifierPredictor",
     "KalmanPredictor",
     "KinematicModel",
+    "MEKFPredictor",
     "MixturePredictor",
+    "OnlineGradientPredictor",
     "ParticlePredictor",
     "Predictor",
     "Protocol",

@@ -105,3 +105,36 @@ def test_divergence_raises_or_resets_the_joint() -> None:
     twin.step(zs[1], phis[1])
     reset.step(zs[1], phis[1])
     np.testing.assert_array_equal(twin.theta, reset.theta)
+
+
+@pytest.mark.parametrize("preset", ["default", "paper", "off"])
+def test_the_compiled_bank_equals_the_numpy_bank(preset: str) -> None:
+    pytest.importorskip("numba")
+    g = np.random.default_rng(5)
+    J, n, m = 6, 7, 3
+    if preset == "paper":
+        cfg = RLSPAAConfig.paper(var_w=1e-3)
+    elif preset == "off":
+        cfg = RLSPAAConfig(var_w=1e-3, msee="off")
+    else:
+        cfg = RLSPAAConfig(var_w=1e-3, F0=5.0)
+    a = RLSPAABank(J, n, m, config=cfg)
+    b = RLSPAABank(J, n, m, config=cfg.replace(backend="compiled"))
+    for t in range(120):
+        phi = np.abs(g.normal(size=(J, n)))
+        z = g.normal(size=(J, m)) * 0.1
+        mask = None if t % 17 else g.random(J) > 0.3  # some frames with unseen joints
+        a.step(z, phi, mask)
+        b.step(z, phi, mask)
+        if t % 10 == 0:
+            np.testing.assert_allclose(
+                b.predict_measurement(phi)[1],
+                a.predict_measurement(phi)[1],
+                rtol=1e-10,
+                atol=1e-14,
+            )
+    np.testing.assert_allclose(b.theta, a.theta, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(b.F, a.F, rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(b.k, a.k)
+    assert a.y is not None and b.y is not None
+    np.testing.assert_allclose(b.y, a.y, atol=1e-12)

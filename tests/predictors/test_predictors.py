@@ -25,6 +25,7 @@ from nnrls.predictors import (
     StaticNetworkPredictor,
 )
 from nnrls.predictors.kinematics import kinematic_model
+from nnrls.predictors.online_nn import MEKFPredictor, OnlineGradientPredictor
 from nnrls.predictors.persist import load_predictor, read_header
 
 
@@ -67,6 +68,10 @@ FACTORIES: dict[str, Callable[[], Predictor]] = {
         [SemiAdaptivePredictor(NET, F0=10.0).fit(TRAIN), KalmanPredictor("cv", q=1e-5, r=1e-5)],
         forgetting=0.9,
     ),
+    "mekf-two-layers": lambda: MEKFPredictor(NET, adapt=2, gain=0.5).fit(TRAIN),
+    "mekf-all-keep": lambda: MEKFPredictor(NET, adapt="all", reset="keep", mu_v=0.3).fit(TRAIN),
+    "sgd": lambda: OnlineGradientPredictor(NET, "sgd", lr=0.05).fit(TRAIN),
+    "adam-keep": lambda: OnlineGradientPredictor(NET, "adam", lr=1e-3, reset="keep").fit(TRAIN),
     "rls-calibrated": lambda: (
         SemiAdaptivePredictor(NET, F0=10.0).fit(TRAIN).calibrate([0.5, 2.0, 3.0])
     ),
