@@ -1,8 +1,8 @@
 """The evaluation's wall time, its stages and its peak memory (not a timed test).
 
 Run ``python benchmarks/bench_evaluate.py [--jobs 2] [--cold] [--datasets ...]``. Runs
-:func:`nnrls.evaluation.evaluate` as ``nnrls evaluate`` does (all five data sets, every
-method, compiled RLS-PAA when numba is there) and prints:
+:func:`nnrls.evaluation.evaluate` as ``nnrls evaluate`` does (the five data sets and
+``cmu-body``, every default method, compiled RLS-PAA when numba is there) and prints:
 
 * the wall time, with the model cache warm (``NNRLS_CACHE`` as set) or, with
   ``--cold``, a new empty cache (networks trained again);
@@ -29,6 +29,7 @@ from typing import Any
 
 from nnrls.data import list_datasets
 from nnrls.evaluation import evaluate
+from nnrls.evaluation.body import BODY_DATASETS
 
 
 class PeakMemory:
@@ -108,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--datasets", nargs="+", default=None)
     parser.add_argument("--out", default="benchmarks/results/bench_evaluate.json")
     args = parser.parse_args(argv)
-    r = run(args.datasets or list_datasets(), args.jobs, args.cold)
+    r = run(args.datasets or [*list_datasets(), *BODY_DATASETS], args.jobs, args.cold)
     cache = "cold (empty model cache)" if args.cold else "warm model cache"
     print(f"nnrls evaluate, --jobs {args.jobs}, {cache}: {r['wall_s']:.1f} s wall")
     if r["peak_memory_mb"] is not None:

@@ -27,6 +27,7 @@ import scipy.io
 from numpy.typing import NDArray
 
 from ._validation import FloatArray, check_int
+from .activations import activate
 from .parameterization import (
     Inputs,
     Targets,
@@ -47,17 +48,6 @@ AUTHORS_NETWORKS = {
     "tv": ("Human-Motion-Prediction/para/para_fake/time_uniform", "_time_uniform"),
     "ti": ("Human-Motion-Prediction/para/para_fake/axis_uniform", "_axis_uniform"),
 }
-
-
-def _act(name: str, x: FloatArray) -> FloatArray:
-    if name == "relu":
-        return np.maximum(x, 0.0)
-    if name == "sigmoid":
-        out: FloatArray = 0.5 * (1.0 + np.tanh(0.5 * x))
-        return out
-    if name == "tanh":
-        return np.tanh(x)
-    raise ValueError(f"activation must be 'relu', 'sigmoid' or 'tanh', got {name!r}")
 
 
 class FeatureMap:
@@ -204,7 +194,7 @@ class MLPFeatureMap(FeatureMap):
             raise ValueError(f"last layer W {self.last[0].shape} does not follow width {prev}")
         self.n_features = prev + 1
         self.n_outputs = self.last[0].shape[1]
-        _act(self.activation, np.zeros(1))
+        activate(self.activation, np.zeros(1))
         if self.targets != "absolute" and self.n_outputs % 3:
             raise ValueError(f"targets={self.targets!r} needs 3M outputs")
 
@@ -226,7 +216,7 @@ class MLPFeatureMap(FeatureMap):
     def _features(self, s: FloatArray) -> FloatArray:
         h = self._network_input(s)
         for W, b in self.hidden:
-            h = _act(self.activation, h @ W + b)
+            h = activate(self.activation, h @ W + b)
         return np.column_stack([h, np.ones(h.shape[0])])
 
     def _offset(self, s: FloatArray) -> FloatArray:

@@ -225,7 +225,7 @@ def plot_calibration(result: EvaluationResult, out: Path) -> list[Path]:
     axes[0][0].set_ylabel("observed coverage (test trials)")
     fig.legend(
         list(handles.values()), list(handles), loc="lower center", ncol=len(handles),
-        fontsize=9, bbox_to_anchor=(0.5, -0.08),
+        fontsize=9, bbox_to_anchor=(0.5, -0.16),
     )  # fmt: skip
     fig.suptitle("Calibration of the forecast ellipsoids, causal protocol")
     return _save(fig, out, "calibration")

@@ -139,3 +139,36 @@ def test_data_list_into_a_closed_pipe_ends_quietly(
         monkeypatch.setattr(sys, "stdout", closed)
         assert main(["data", "list"]) == 0
         monkeypatch.undo()
+
+
+def test_help_imports_nothing_heavy() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from nnrls.cli import main\n"
+        "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "heavy = [m for m in ('torch', 'scipy', 'pandas', 'matplotlib', 'numba', 'sklearn')"
+        " if m in sys.modules]\n"
+        "print('HEAVY:' + ','.join(heavy))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "HEAVY:"
+
+
+def test_every_option_has_help_text() -> None:
+    import argparse
+
+    from nnrls.cli import build_parser
+
+    missing = []
+    parsers = [("nnrls", build_parser())]
+    while parsers:
+        name, p = parsers.pop()
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                parsers += [(f"{name} {n}", sp) for n, sp in action.choices.items()]
+            elif not isinstance(action, argparse._HelpAction) and not action.help:
+                missing.append(f"{name} {'/'.join(action.option_strings) or action.dest}")
+    assert not missing, missing

@@ -16,11 +16,12 @@ ROOT = Path(__file__).resolve().parent.parent / "nnrls"
 #: layer -> the layers it may import (besides itself)
 ALLOWED: dict[str, set[str]] = {
     "_validation": set(),
+    "activations": {"_validation"},
     "data": {"_validation"},
     "parameterization": {"data", "_validation"},
-    "features": {"data", "parameterization", "_validation"},
+    "features": {"data", "parameterization", "activations", "_validation"},
     "gaussian": {"_validation"},
-    "filters": {"gaussian", "_validation"},
+    "filters": {"gaussian", "activations", "_validation"},
     "predictors": {"filters", "features", "data", "gaussian", "_validation"},
     "training": {"features", "parameterization", "data", "_validation"},
     "evaluation": {

@@ -65,8 +65,8 @@ BODY_METHODS = ("const-velocity", "kalman-cv", "nn-static", "rls-paa-cv")
 BODY_CANDIDATE = "rel-residual"
 #: At most this many training windows (frame x joint) are used to train a network.
 MAX_WINDOWS = 20000
-#: The adaptation settings tried (the one-joint grid without its largest gain).
-BODY_GRID: tuple[Adaptation, ...] = tuple(a for a in GRID if a.gain <= 1.0)
+#: The adaptation settings tried (the one-joint grid).
+BODY_GRID: tuple[Adaptation, ...] = GRID
 
 
 def load_body(seed: int, quick: bool = False) -> tuple[BodySet, BodySet]:

@@ -243,17 +243,17 @@ _LIST = [
         recommended=True,
     ),
     Method(
-        "mekf",
-        f"MEKF (EKF with forgetting, node-decoupled) on the network's last {LAYERS} "
-        "layers; gain and forgetting cross-validated",
-        lambda s: s.online("mekf", LAYERS),
-        selected=True,
-    ),
-    Method(
         "mekf-last",
         "MEKF on the network's last layer only (what adapting a second layer adds); "
         "gain and forgetting cross-validated",
         lambda s: s.online("mekf-last", 1),
+        selected=True,
+    ),
+    Method(
+        "mekf",
+        f"MEKF (EKF with forgetting, node-decoupled) on the network's last {LAYERS} "
+        "layers; gain and forgetting cross-validated",
+        lambda s: s.online("mekf", LAYERS),
         selected=True,
     ),
     Method(

@@ -37,6 +37,8 @@ QUICK_ONLINE_GRID: dict[str, tuple[dict[str, float], ...]] = {
     "sgd": ({"lr": 0.01},),
     "adam": ({"lr": 1e-5},),
 }
+#: The revision of the rows' own safeguards (in the selection's cache key).
+GUARD = 3
 #: Held-out frames per fold (``--quick``: a fifth).
 MAX_FRAMES = 1000
 #: The layers the rows adapt (from the last).

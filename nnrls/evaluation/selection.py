@@ -48,7 +48,7 @@ from ..gaussian import chi2_quantile, log_pdf_batch
 from ..predictors import KalmanPredictor, MixturePredictor, Predictor, SemiAdaptivePredictor
 from ..predictors.base import TrialResult
 from ..training import PAPER_CONFIG, TrainConfig, __version__, train_cached
-from .online_selection import MAX_FRAMES, ONLINE_GRID, QUICK_ONLINE_GRID
+from .online_selection import GUARD, MAX_FRAMES, ONLINE_GRID, QUICK_ONLINE_GRID
 
 __all__ = [
     "CANDIDATES",
@@ -286,7 +286,7 @@ def _cache_key(
         "forgetting": FORGETTING,
         "partners": PARTNERS,
         "online": ONLINE_STEP,
-        "layers": [ONLINE_GRID, QUICK_ONLINE_GRID, MAX_FRAMES],
+        "layers": [ONLINE_GRID, QUICK_ONLINE_GRID, MAX_FRAMES, GUARD],
         "v": __version__,
     }
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]

@@ -126,6 +126,11 @@ class MEKFFilter:
     on_divergence : {"raise", "reset"}
     output_scale : array_like (m,), optional
         The output is the last layer's times this.
+    output_matrix : array_like (m, m), optional
+        The output is this matrix times the last layer's (replaces `output_scale`). With
+        the Cholesky factor of R and the last layer mapped by its inverse, the last
+        layer's units are the whitened outputs, and ``blocks="neuron"`` is then exact on
+        the last layer (:class:`~nnrls.predictors.MEKFPredictor` does so).
 
     Attributes
     ----------
@@ -163,6 +168,7 @@ class MEKFFilter:
         anti_windup: str | None = "regularized",
         on_divergence: str = "raise",
         output_scale: Any = None,
+        output_matrix: Any = None,
     ) -> None:
         mats: list[FloatArray] = []
         for i, (W, b) in enumerate(layers):
@@ -194,11 +200,12 @@ class MEKFFilter:
                     f"multi_epoch must be (t0, t1) with 0 <= t0 <= t1, got {multi_epoch}"
                 )
             multi_epoch = (t0, t1)
-        scale = (
-            np.ones(m)
-            if output_scale is None
-            else as_finite_array("output_scale", output_scale, (m,))
-        )
+        if output_matrix is not None:
+            scale = as_finite_array("output_matrix", output_matrix, (m, m))
+        elif output_scale is not None:
+            scale = np.diag(as_finite_array("output_scale", output_scale, (m,)))
+        else:
+            scale = np.eye(m)
         shapes = tuple((A.shape[0], A.shape[1]) for A in mats[-n:])
         self.consts = MEKFConstants(
             tuple(mats[:-n]), shapes, activation, scale, _groups(shapes, blocks),

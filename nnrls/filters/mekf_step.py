@@ -15,27 +15,11 @@ from typing import Any, Literal
 import numpy as np
 
 from .._validation import FloatArray
+from ..activations import activate, derivative
 
 __all__ = ["Blocks", "MEKFConstants", "MEKFState", "jacobian", "mekf_step"]
 
 Blocks = Literal["tensor", "neuron", "joint"]
-
-
-def _act(name: str, x: FloatArray) -> FloatArray:
-    if name == "relu":
-        return np.maximum(x, 0.0)
-    if name == "sigmoid":
-        out: FloatArray = 0.5 * (1.0 + np.tanh(0.5 * x))
-        return out
-    return np.tanh(x)
-
-
-def _dact(name: str, z: FloatArray, a: FloatArray) -> FloatArray:
-    if name == "relu":
-        return (z > 0.0).astype(float)
-    if name == "sigmoid":
-        return a * (1.0 - a)
-    return 1.0 - a * a
 
 
 @dataclass(frozen=True)
@@ -45,7 +29,7 @@ class MEKFConstants:
     frozen: tuple[FloatArray, ...]  #: (n_out, fan_in + 1) matrices of the frozen layers
     shapes: tuple[tuple[int, int], ...]  #: (n_out, fan_in + 1) of each adapted layer
     activation: str
-    out_scale: FloatArray  #: (m,)
+    out_matrix: FloatArray  #: (m, m): the output is this times the last layer's
     groups: tuple[np.ndarray, ...]  #: (B, d) indices of x: the blocks of P, by size
     p0: float
     lam: float
@@ -75,7 +59,7 @@ class MEKFState:
 def _forward(c: MEKFConstants, x: FloatArray, h: FloatArray) -> tuple[FloatArray, list[Any]]:
     a = h
     for A in c.frozen:
-        a = _act(c.activation, A[:, :-1] @ a + A[:, -1])
+        a = activate(c.activation, A[:, :-1] @ a + A[:, -1])
     cache = []
     i = 0
     last = len(c.shapes) - 1
@@ -84,9 +68,9 @@ def _forward(c: MEKFConstants, x: FloatArray, h: FloatArray) -> tuple[FloatArray
         i += n_out * n_in1
         hext = np.append(a, 1.0)
         z = A @ hext
-        a = z if li == last else _act(c.activation, z)
+        a = z if li == last else activate(c.activation, z)
         cache.append((hext, z, a, A))
-    return a * c.out_scale, cache
+    return c.out_matrix @ a, cache
 
 
 def jacobian(c: MEKFConstants, x: FloatArray, h: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -94,11 +78,11 @@ def jacobian(c: MEKFConstants, x: FloatArray, h: FloatArray) -> tuple[FloatArray
     y, cache = _forward(c, x, h)
     m = y.shape[0]
     blocks = []
-    delta = np.diag(c.out_scale)  # dy / dz of the last layer, (m, n_out)
+    delta = c.out_matrix.copy()  # dy / dz of the last layer, (m, n_out)
     for li in range(len(cache) - 1, -1, -1):
         hext, z, a, A = cache[li]
         if li < len(cache) - 1:
-            delta = delta * _dact(c.activation, z, a)[None, :]
+            delta = delta * derivative(c.activation, z, a)[None, :]
         blocks.append((delta[:, :, None] * hext[None, None, :]).reshape(m, -1))
         delta = delta @ A[:, :-1]
     return y, np.concatenate(blocks[::-1], axis=1)

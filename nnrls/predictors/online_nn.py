@@ -72,14 +72,18 @@ class _OnlineNetwork(Predictor):
         r""":math:`\bar r / \overline{\|H_i\|^2}`: the mean residual variance over the mean
         squared norm of a Jacobian row, on (at most `max_windows`, evenly spaced)
         training windows. A gain or learning rate times this is in the data's units."""
-        fm = self.feature_map
-        probe = MEKFFilter(_layers(fm), fm.activation, adapt=self.adapted_layers, R=self._noise(),
-                           output_scale=self._scale)  # fmt: skip
+        probe = self._network()
         rows = S[np.linspace(0, len(S) - 1, min(len(S), max_windows)).astype(int)]
         norms = [np.mean(np.sum(jacobian(probe.consts, probe.x, self._inputs(s)[0])[1] ** 2,
                                 axis=1)) for s in rows]  # fmt: skip
         R = self._noise()
         return float(np.trace(R)) / float(R.shape[0]) / float(np.mean(norms))
+
+    def _network(self, **options: Any) -> MEKFFilter:
+        """The network as a filter (its Jacobian; the last layer in output units)."""
+        fm = self.feature_map
+        return MEKFFilter(_layers(fm), fm.activation, adapt=self.adapted_layers,
+                          R=self._noise(), output_scale=self._scale, **options)  # fmt: skip
 
     def _learn(self, h: FloatArray, target: FloatArray) -> None: ...
 
@@ -161,10 +165,24 @@ class MEKFPredictor(_OnlineNetwork):
         self._ready = False
         return self
 
-    def _make(self, P0: float) -> MEKFFilter:
+    def _network(self, **options: Any) -> MEKFFilter:
+        r"""The network as a filter with its last layer in whitened output units: with
+        :math:`R = L L^T`, the output is :math:`L z` and the last layer's rows give
+        :math:`z = L^{-1} y`. The EKF is the same; its node-decoupled blocks are exact on
+        the last layer (the whitened outputs' noises are independent), where in output
+        units the correlated residuals of the horizons would be ignored."""
         fm = self.feature_map
-        return MEKFFilter(_layers(fm), fm.activation, adapt=self.adapted_layers, P0=P0, R=self.R,
-                          output_scale=self._scale, **self.options)  # fmt: skip
+        layers = _layers(fm)
+        L = np.linalg.cholesky(self._noise())
+        W, b = layers[-1]
+        A = np.column_stack([W.T, b]) * self._scale[:, None]  # output units
+        Az = np.linalg.solve(L, A)
+        layers[-1] = (Az[:, :-1].T, Az[:, -1])
+        return MEKFFilter(layers, fm.activation, adapt=self.adapted_layers, R=self._noise(),
+                          output_matrix=L, **options)  # fmt: skip
+
+    def _make(self, P0: float) -> MEKFFilter:
+        return self._network(P0=P0, **self.options)
 
     def _new(self) -> None:
         if self.P0 is None:
@@ -198,6 +216,14 @@ class OnlineGradientPredictor(_OnlineNetwork):
     betas, eps : Adam's moment decays and its denominator floor.
     adapt : int or "all"
     reset : {"trial", "keep"}
+    diverge_ratio : float
+        The divergence guard: the moving averages (factor 0.95) of the squared error,
+        whitened by R, of the adapted network and of the offline one on the same pairs
+        are kept; when the adapted one's exceeds `diverge_ratio` times the offline one's
+        (and 1), the adaptation has diverged and restarts from the offline network
+        (counted in ``n_resets``). A step that makes its own pair's error more than 4
+        times worse is refused (counted in ``n_rejected``): a learning rate too large
+        cannot blow the network up.
     """
 
     def __init__(
@@ -210,9 +236,13 @@ class OnlineGradientPredictor(_OnlineNetwork):
         eps: float = 1e-8,
         adapt: int | str = 2,
         reset: Literal["trial", "keep"] = "trial",
+        diverge_ratio: float = 10.0,
         name: str | None = None,
     ) -> None:
         super().__init__(feature_map, adapt=adapt, reset=reset)
+        self.diverge_ratio = check_range(
+            "diverge_ratio", diverge_ratio, 1.0, np.inf, high_open=True
+        )
         if optimizer not in ("sgd", "adam"):
             raise ValueError(f"optimizer must be 'sgd' or 'adam', got {optimizer!r}")
         self.optimizer = optimizer
@@ -222,6 +252,7 @@ class OnlineGradientPredictor(_OnlineNetwork):
         self.eps = check_range("eps", eps, 0.0, np.inf, low_open=True, high_open=True)
         self.name = name or optimizer
         self.n_resets = 0
+        self.n_rejected = 0
 
     def fit(self, train: Any) -> OnlineGradientPredictor:
         """R (and the whitening) from the training residuals."""
@@ -232,14 +263,12 @@ class OnlineGradientPredictor(_OnlineNetwork):
         return self
 
     def _new(self) -> None:
-        fm = self.feature_map
-        # the network and its Jacobian (the filter itself is not used)
-        self._net = MEKFFilter(_layers(fm), fm.activation, adapt=self.adapted_layers, R=self.R,
-                               output_scale=self._scale)  # fmt: skip
+        self._net = self._network()  # the network and its Jacobian (no filtering)
         self.x = self._net.x0.copy()
         self._m = np.zeros_like(self.x)
         self._v = np.zeros_like(self.x)
         self._t = 0
+        self._err = self._err0 = 1.0  # moving averages of the whitened squared errors
 
     def _learn(self, h: FloatArray, target: FloatArray) -> None:
         with np.errstate(over="ignore", invalid="ignore"):
@@ -248,8 +277,12 @@ class OnlineGradientPredictor(_OnlineNetwork):
     def _gradient_step(self, h: FloatArray, target: FloatArray) -> None:
         y, H = jacobian(self._net.consts, self.x, h)
         e = self._Rinv @ (target - y)
-        if not np.isfinite(e).all() or float(e @ (target - y)) > 1e12:
-            # health check: an error of a million standard deviations is a divergence
+        u = float(e @ (target - y)) / e.size
+        r0 = target - jacobian(self._net.consts, self._net.x0, h)[0]  # the offline network
+        self._err = 0.95 * self._err + 0.05 * u
+        self._err0 = 0.95 * self._err0 + 0.05 * float(r0 @ (self._Rinv @ r0)) / e.size
+        if not np.isfinite(u) or self._err > self.diverge_ratio * max(self._err0, 1.0):
+            # health check: far worse than not adapting at all: diverged
             self._new()
             self.n_resets += 1
             return
@@ -265,11 +298,15 @@ class OnlineGradientPredictor(_OnlineNetwork):
             vh = self._v / (1 - b2**self._t)
             step = self._step * mh / (np.sqrt(vh) + self.eps)
         new = self.x - step
-        if np.isfinite(new).all() and np.isfinite(jacobian(self._net.consts, new, h)[0]).all():
+        y_new = jacobian(self._net.consts, new, h)[0]
+        r = target - y_new
+        u_new = float(r @ (self._Rinv @ r)) / r.size
+        # health check: a step that makes this very pair's error much worse (or not
+        # finite) overshot; it is refused, and the parameters stay where they were
+        if np.isfinite(u_new) and u_new <= max(4.0 * u, 1.0):
             self.x = new
-        else:  # health check: a non-finite step resets to the offline network
-            self._new()
-            self.n_resets += 1
+        else:
+            self.n_rejected += 1
 
     def _forecast(self) -> tuple[FloatArray, FloatArray]:
         h, off = self._current()
