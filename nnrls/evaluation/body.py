@@ -84,13 +84,20 @@ def load_body(seed: int, quick: bool = False) -> tuple[BodySet, BodySet]:
     return train, test
 
 
+def take_of(trial: BodyTrial) -> str:
+    """The recording a trial comes from: the segments of one ASF/AMC take share it (each
+    ``run.mat`` take is one trial)."""
+    return trial.source if trial.source.endswith(".amc") else trial.trial_id
+
+
 def body_folds(train: BodySet, n_folds: int) -> list[tuple[list[int], list[int]]]:
-    """K folds of whole trials (scikit-learn's GroupKFold, groups: trial ids)."""
+    """K folds of whole takes (scikit-learn's GroupKFold, groups: :func:`take_of`), so
+    that no fold is scored on a segment of a take it was trained on."""
     from sklearn.model_selection import GroupKFold
 
-    k = max(2, min(n_folds, len(train)))
+    groups = [take_of(t) for t in train]
+    k = max(2, min(n_folds, len(set(groups))))
     idx = np.arange(len(train))
-    groups = [t.trial_id for t in train]
     return [
         ([int(i) for i in a], [int(i) for i in b])
         for a, b in GroupKFold(n_splits=k).split(idx, groups=groups)
@@ -175,7 +182,7 @@ def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: A
     for t in train:
         h.update(t.trial_id.encode())
         h.update(np.ascontiguousarray(t.positions).tobytes())
-    spec = {"data": h.hexdigest(), "folds": n_folds, "quick": quick, "seed": seed,
+    spec = {"data": h.hexdigest(), "folds": n_folds, "quick": quick, "seed": seed, "by": "take",
             "dims": list(dims), "grid": [asdict(a) for a in _grid(quick)],
             "windows": MAX_WINDOWS, "v": __version__}  # fmt: skip
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, as_finite_array
+from .._validation import FloatArray, as_covariance, as_finite_array, reject_complex
 from .config import RLSPAAConfig
 from .errors import FilterDivergenceError, FilterResetWarning
 
@@ -87,6 +87,18 @@ class BankOutput:
     denom: FloatArray  #: (J,)
 
 
+def _real_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
+    """`value` as a float array of `shape` (NaN allowed), or a clear error naming it."""
+    reject_complex(name, value)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be an array of numbers of shape {shape}") from exc
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    return arr
+
+
 def _outer(a: FloatArray, b: FloatArray) -> FloatArray:
     out: FloatArray = a[:, :, None] * b[:, None, :]
     return out
@@ -98,6 +110,7 @@ def bank_step(
     """One step of every filter; joints not `active` get the time update only. Pure."""
     J = state.theta.shape[0]
     act = np.asarray(active, dtype=bool)
+    phi = np.where(act[:, None], phi, 0.0)  # an unobserved joint learns nothing
     # time update: F / lam1, or R <- lam1 R + (1 - lam1) R0 (on the diagonal only when
     # R0 is diagonal: one pass over the stacked matrices fewer)
     if c.information:
@@ -171,6 +184,13 @@ def bank_step(
     return new, BankOutput(innov, S, K, denom)
 
 
+def _unobserved_nan(act: Any, *arrays: FloatArray) -> tuple[FloatArray, ...]:
+    """The step's outputs with the unobserved joints' rows NaN (nothing was measured)."""
+    if act.all():
+        return arrays
+    return tuple(np.where(act.reshape((-1,) + (1,) * (a.ndim - 1)), a, np.nan) for a in arrays)
+
+
 def _unhealthy(out: BankOutput, new: BankState, active: Any, msee: bool) -> Any:
     """Per joint: whether the step failed its health checks (only active joints)."""
     bad = ~(np.isfinite(out.denom) & (out.denom > 0))
@@ -232,15 +252,14 @@ class RLSPAABank:
             raise ValueError(f"a bank's msee is 'structured' or 'off', got {cfg.msee!r}")
         self.config = cfg
         self.shape = (J, m, n)
-        F0 = np.asarray(cfg.F0, dtype=float)
-        F0 = F0 * np.eye(n) if F0.ndim == 0 else as_finite_array("F0", F0, (n, n))
-        W = np.asarray(cfg.var_w, dtype=float)
-        if W.ndim == 0:
-            W = np.broadcast_to(W * np.eye(m), (J, m, m)).copy()
-        elif W.shape == (m, m):
-            W = np.broadcast_to(W, (J, m, m)).copy()
+        F0 = as_covariance("F0", cfg.F0, n, definite=True)  # scalar, (n,) or (n, n)
+        W_in = np.asarray(cfg.var_w, dtype=float)
+        if W_in.ndim == 3:  # one W per filter
+            W = as_finite_array("var_w", W_in, (J, m, m))
+            for j in range(J):
+                as_covariance(f"var_w[{j}]", W[j], m)
         else:
-            W = as_finite_array("var_w", W, (J, m, m))
+            W = np.broadcast_to(as_covariance("var_w", W_in, m), (J, m, m)).copy()
         self.F0 = F0
         th0: FloatArray
         if theta is None:
@@ -338,12 +357,8 @@ class RLSPAABank:
     # ------------------------------------------------------------------ filter API
     def _check(self, z: Any, phi: Any, mask: Any) -> tuple[FloatArray, FloatArray, Any]:
         J, m, n = self.shape
-        P = np.asarray(phi, dtype=float)
-        if P.shape != (J, n):
-            raise ValueError(f"phi must have shape ({J}, {n}), got {P.shape}")
-        Z = np.asarray(z, dtype=float)
-        if Z.shape != (J, m):
-            raise ValueError(f"z must have shape ({J}, {m}), got {Z.shape}")
+        P = _real_array("phi", phi, (J, n))
+        Z = _real_array("z", z, (J, m))
         if mask is None:
             act = np.ones(J, dtype=bool)
         else:
@@ -374,7 +389,7 @@ class RLSPAABank:
             self._diverged(bad)
             new = self._initial(new, bad)
         self.state = new
-        self.y, self.S, self.K = out.innovation, out.S, out.K
+        self.y, self.S, self.K = _unobserved_nan(act, out.innovation, out.S, out.K)
 
     def _compiled_step(self, Z: FloatArray, P: FloatArray) -> None:
         cb = self._compiled

@@ -72,7 +72,14 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, as_covariance, as_finite_array, check_range
+from .._validation import (
+    FloatArray,
+    as_covariance,
+    as_finite_array,
+    check_int,
+    check_range,
+    reject_complex,
+)
 from .errors import FilterDivergenceError, FilterResetWarning
 from .mekf_step import (
     Blocks,
@@ -174,7 +181,8 @@ class MEKFFilter:
         for i, (W, b) in enumerate(layers):
             W = np.asarray(W, dtype=float)
             b = np.asarray(b, dtype=float).ravel()
-            if W.ndim != 2 or b.shape != (W.shape[1],) or not np.isfinite(W).all():
+            finite = np.isfinite(W).all() and np.isfinite(b).all()
+            if W.ndim != 2 or b.shape != (W.shape[1],) or not finite:
                 raise ValueError(f"layers[{i}] must be a finite (W (in, out), b (out,)) pair")
             if mats and mats[-1].shape[0] != W.shape[0]:
                 raise ValueError(f"layers[{i}]: W {W.shape} does not follow the layer before")
@@ -194,7 +202,10 @@ class MEKFFilter:
             raise ValueError(f"on_divergence must be 'raise' or 'reset', got {on_divergence!r}")
         m = mats[-1].shape[0]
         if multi_epoch is not None:
-            t0, t1 = (float(t) for t in multi_epoch)
+            pair = np.asarray(multi_epoch, dtype=float).ravel()
+            if pair.shape != (2,) or not np.isfinite(pair).all():
+                raise ValueError(f"multi_epoch must be None or (t0, t1), got {multi_epoch!r}")
+            t0, t1 = float(pair[0]), float(pair[1])
             if not 0.0 <= t0 <= t1:
                 raise ValueError(
                     f"multi_epoch must be (t0, t1) with 0 <= t0 <= t1, got {multi_epoch}"
@@ -216,7 +227,7 @@ class MEKFFilter:
             check_range("lr", lr, 0.0, np.inf, low_open=True, high_open=True),
             check_range("mu_v", mu_v, 0.0, 1.0, high_open=True),
             check_range("mu_p", mu_p, 0.0, 1.0, high_open=True),
-            int(k_p), multi_epoch, anti_windup == "regularized",
+            check_int("k_p", k_p), multi_epoch, anti_windup == "regularized",
         )  # fmt: skip
         self.blocks = blocks
         self.on_divergence = on_divergence
@@ -314,7 +325,10 @@ class MEKFFilter:
         missing); the state ends as after T steps."""
         T = np.asarray(hs).shape[0] if np.ndim(hs) == 2 else -1
         Hs = as_finite_array("hs", hs, (T, self.n_inputs))
+        reject_complex("zs", zs)
         Z = np.asarray(zs, dtype=float)
+        if np.isinf(Z).any():
+            raise ValueError("zs must not be infinite (a missing measurement is a NaN row)")
         if Z.shape != (T, self.n_outputs):
             raise ValueError(f"zs must have shape ({T}, {self.n_outputs}), got {Z.shape}")
         saved = self.state

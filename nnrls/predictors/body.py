@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, as_covariance, check_int
+from .._validation import FloatArray, as_covariance, check_int, check_range, reject_complex
 from ..data.windows import smooth_positions
 from ..features import FeatureMap
 from ..filters.bank import RLSPAABank
@@ -155,9 +155,15 @@ class BodyPredictor(ABC):
 
     def run_trial(self, positions: Any, label: int = 0) -> BodyForecast:
         """Every frame of a trial in order (causal protocol); positions (T, J, 3)."""
-        P = np.asarray(positions, dtype=float)
+        reject_complex("positions", positions)
+        try:
+            P = np.asarray(positions, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise TypeError("positions must be an array of numbers of shape (T, J, 3)") from exc
         if P.ndim != 3 or P.shape[2] != 3:
             raise ValueError(f"positions must have shape (T, J, 3), got {P.shape}")
+        if np.isinf(P).any():
+            raise ValueError("positions must not be infinite (a missing frame is NaN)")
         T, J, _ = P.shape
         N, M = self.n_past, self.horizon
         first = max(N, self.min_history) - 1
@@ -256,7 +262,9 @@ class BodyKalmanCV(BodyPredictor):
         spread: float = 1.0,
     ) -> None:
         super().__init__(n_past=n_past, horizon=horizon)
-        self.q, self.r, self.spread = float(q), float(r), float(spread)
+        self.q = check_range("q", q, 0.0, np.inf, low_open=True, high_open=True)
+        self.r = check_range("r", r, 0.0, np.inf, low_open=True, high_open=True)
+        self.spread = check_range("spread", spread, 0.0, np.inf, low_open=True, high_open=True)
 
     def fit(
         self, train: Any, max_frames: int = 6000, seed: int = 0

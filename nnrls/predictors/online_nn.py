@@ -247,6 +247,8 @@ class OnlineGradientPredictor(_OnlineNetwork):
             raise ValueError(f"optimizer must be 'sgd' or 'adam', got {optimizer!r}")
         self.optimizer = optimizer
         self.lr = check_range("lr", lr, 0.0, np.inf, low_open=True, high_open=True)
+        if not isinstance(betas, tuple | list) or len(betas) != 2:
+            raise ValueError(f"betas must be a pair (beta1, beta2), got {betas!r}")
         self.betas = (check_range("betas[0]", betas[0], 0.0, 1.0, high_open=True),
                       check_range("betas[1]", betas[1], 0.0, 1.0, high_open=True))  # fmt: skip
         self.eps = check_range("eps", eps, 0.0, np.inf, low_open=True, high_open=True)

@@ -7,8 +7,8 @@ import pickle
 import numpy as np
 import pytest
 
-from nnrls.data.body import JOINT_GROUPS, BodySet, BodyTrial, load_cmu_body
-from nnrls.evaluation.body import body_folds, score_body
+from nnrls.data.body import JOINT_GROUPS, BodyTrial, load_cmu_body
+from nnrls.evaluation.body import body_folds, score_body, take_of
 from nnrls.features import MLPFeatureMap
 from nnrls.predictors import ConstantVelocityPredictor, KalmanPredictor, SemiAdaptivePredictor
 from nnrls.predictors.body import (
@@ -149,6 +149,7 @@ def test_cmu_body_has_31_joints_of_constant_bone_length() -> None:
     for a, b in skeleton_bones():
         d = np.linalg.norm(t.joint(a) - t.joint(b), axis=1)
         assert np.ptp(d) < 1e-9
-    folds = body_folds(BodySet(list(body)[:9]), 3)
+    folds = body_folds(body, 3)
     for fit, held in folds:
-        assert not {body[i].trial_id for i in fit} & {body[i].trial_id for i in held}
+        # no take has segments on both sides of a fold
+        assert not {take_of(body[i]) for i in fit} & {take_of(body[i]) for i in held}
