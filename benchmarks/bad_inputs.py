@@ -559,9 +559,17 @@ def predictor_cases() -> list[Outcome]:
 def sweep() -> list[Outcome]:
     """All cases."""
     from benchmarks.bad_inputs_cli import cli_cases, environment_cases, file_cases, pipe_case
+    from benchmarks.bad_inputs_more import cases as more_cases
 
+    g = np.random.default_rng(5)
+    t = np.arange(40)[:, None] * 0.01
+    train = TrajectorySet(
+        [Trajectory(np.hstack([t, np.sin(t + i), 0 * t]) + 0.001 * g.normal(size=(40, 3)),
+                    1 + i % 2, f"tr{i}") for i in range(4)]
+    )  # fmt: skip
     return (
         filter_cases()
+        + more_cases(check, _net(), train)
         + data_cases()
         + predictor_cases()
         + file_cases()

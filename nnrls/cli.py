@@ -205,7 +205,9 @@ def build_parser() -> argparse.ArgumentParser:
     user_data(pr, required=True)
     pr.add_argument(
         "--out", required=True, metavar="CSV", help="forecasts: trial, frame, horizon, x, y, z, "
-        "cov_xx, cov_xy, cov_xz, cov_yy, cov_yz, cov_zz",
+        "cov_xx, cov_xy, cov_xz, cov_yy, cov_yz, cov_zz; `frame` is the frame k the forecast "
+        "is made at, for frame k + horizon; trials run in the file's order (a model fitted "
+        "with reset=keep carries its adapted state from one trial to the next)",
     )  # fmt: skip
     pr.add_argument(
         "--save-model",

@@ -391,6 +391,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         "trials": len(ts),
         "label_names": {str(k): v for k, v in ts.label_names.items()},
         "method": args.method,
+        "fps": sorted({float(t.fps) for t in ts}),
     }
     if sel is not None:
         meta["selection"] = {
@@ -415,12 +416,30 @@ def cmd_predict(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from .predictors import load_predictor
+    from .predictors.persist import read_header
 
     try:
         pred = load_predictor(args.model)
+        meta = read_header(args.model).get("meta", {})
     except (OSError, ValueError) as exc:
         raise UsageError(str(exc)) from exc
     ts = _read_user_data(args)
+    trained_fps = {float(f) for f in meta.get("fps", [])}
+    fps = {float(t.fps) for t in ts}
+    if trained_fps and fps != trained_fps:
+        print(
+            f"nnrls: warning: {args.data} is at {sorted(fps)} fps, the model was trained at "
+            f"{sorted(trained_fps)} fps: its forecasts assume the training rate",
+            file=sys.stderr,
+        )
+    names = meta.get("label_names", {})
+    known = {int(k) for k in names} if names else set()
+    unseen = sorted({int(t.label) for t in ts} - known) if known else []
+    if unseen:
+        print(
+            f"nnrls: warning: labels {unseen} of {args.data} were not in the training data",
+            file=sys.stderr,
+        )
     rows = []
     iu = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
     for tr in ts:

@@ -305,7 +305,12 @@ def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
     _comparisons(result).to_csv(folder / "comparisons.csv", index=False)
     result.timings.to_csv(folder / "timings.csv", index=False)
     result.selection_table().to_csv(folder / "selection.csv", index=False)
-    body_table(result, metrics=BODY_TABLE_METRICS).to_csv(folder / "body.csv")
+    body = body_table(result, metrics=BODY_TABLE_METRICS)
+    if body.empty:  # no whole-body data set ran: the header only
+        body = pd.DataFrame(columns=["metric", "joint", "method", "1", "all"])
+        body.to_csv(folder / "body.csv", index=False)
+    else:
+        body.to_csv(folder / "body.csv")
     return list(REPORT_FILES)
 
 

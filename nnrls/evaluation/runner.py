@@ -340,6 +340,11 @@ def evaluate(
                 continue
             try:
                 if name in user:
+                    if len(user[name]) < 3:
+                        raise ValueError(
+                            f"data set {name!r} has {len(user[name])} trials; evaluating "
+                            "needs at least 3 (trials are split whole into training and test)"
+                        )
                     train, test = user[name].split(0.8, seed=s)
                 else:
                     train, test = load_dataset(name, seed=s)
@@ -497,4 +502,5 @@ def msee_table(results: pd.DataFrame, protocol: str = "causal") -> pd.DataFrame:
     table = sel.pivot_table(index="dataset", columns="method", values="value", aggfunc="mean")
     order = [m for m in METHODS if m in table.columns]
     rows = [d for d in list_datasets() if d in table.index]
+    rows += [d for d in dict.fromkeys(sel.dataset) if d not in rows]  # users' data sets
     return table.loc[rows, order]

@@ -191,13 +191,21 @@ def _unobserved_nan(act: Any, *arrays: FloatArray) -> tuple[FloatArray, ...]:
     return tuple(np.where(act.reshape((-1,) + (1,) * (a.ndim - 1)), a, np.nan) for a in arrays)
 
 
-def _unhealthy(out: BankOutput, new: BankState, active: Any, msee: bool) -> Any:
-    """Per joint: whether the step failed its health checks (only active joints)."""
+def _unhealthy(out: BankOutput, new: BankState, active: Any, msee: bool, phi: FloatArray) -> Any:
+    """Per joint: whether the step failed its health checks (only active joints): the
+    denominator, the innovation and its covariance, and the next forecast at the same
+    features (a finite but enormous measurement must not leave a state whose forecasts
+    overflow)."""
     bad = ~(np.isfinite(out.denom) & (out.denom > 0))
     bad |= ~np.isfinite(out.innovation).all(axis=1)
     bad |= ~np.isfinite(out.S).all(axis=(1, 2))
+    col = phi[:, :, None]
+    ahead = (new.theta @ col)[:, :, 0]
+    bad |= ~np.isfinite(ahead * ahead).all(axis=1)
     if msee:
         bad |= ~np.isfinite(np.einsum("jaa->ja", new.N)).all(axis=1)
+        e = (new.E @ col)[:, :, 0]
+        bad |= ~np.isfinite(e * e).all(axis=1)
     return bad & np.asarray(active, dtype=bool)
 
 
@@ -384,7 +392,7 @@ class RLSPAABank:
             return
         with np.errstate(over="ignore", invalid="ignore"):  # the health check decides
             new, out = bank_step(self.state, self.consts, Z, P, act)
-        bad = _unhealthy(out, new, act, self.consts.msee)
+        bad = _unhealthy(out, new, act, self.consts.msee, P)
         if bad.any():
             self._diverged(bad)
             new = self._initial(new, bad)
@@ -430,6 +438,8 @@ class RLSPAABank:
         e = (s.E @ col)[:, :, 0]
         qN = np.sum(P * (s.N @ col)[:, :, 0], axis=1)
         cov: FloatArray = qN[:, None, None] * W + _outer(e, e) + W
+        if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
+            raise ValueError("phi is too large: the forecast or its covariance overflows")
         return mean, cov
 
     def reset(self) -> None:

@@ -178,9 +178,20 @@ class MEKFFilter:
         output_matrix: Any = None,
     ) -> None:
         mats: list[FloatArray] = []
-        for i, (W, b) in enumerate(layers):
-            W = np.asarray(W, dtype=float)
-            b = np.asarray(b, dtype=float).ravel()
+        seq: Any = layers
+        if isinstance(seq, str | bytes) or not isinstance(seq, Sequence):
+            raise TypeError("layers must be a sequence of (W, b) pairs")
+        for i, pair in enumerate(seq):
+            if not isinstance(pair, tuple | list) or len(pair) != 2:
+                raise TypeError(f"layers[{i}] must be a (W, b) pair")
+            W, b = pair
+            reject_complex(f"layers[{i}]", W)
+            reject_complex(f"layers[{i}]", b)
+            try:
+                W = np.asarray(W, dtype=float)
+                b = np.asarray(b, dtype=float).ravel()
+            except (TypeError, ValueError) as exc:
+                raise TypeError(f"layers[{i}] must hold arrays of numbers") from exc
             finite = np.isfinite(W).all() and np.isfinite(b).all()
             if W.ndim != 2 or b.shape != (W.shape[1],) or not finite:
                 raise ValueError(f"layers[{i}] must be a finite (W (in, out), b (out,)) pair")
@@ -202,10 +213,10 @@ class MEKFFilter:
             raise ValueError(f"on_divergence must be 'raise' or 'reset', got {on_divergence!r}")
         m = mats[-1].shape[0]
         if multi_epoch is not None:
-            pair = np.asarray(multi_epoch, dtype=float).ravel()
-            if pair.shape != (2,) or not np.isfinite(pair).all():
+            two = np.asarray(multi_epoch, dtype=float).ravel()
+            if two.shape != (2,) or not np.isfinite(two).all():
                 raise ValueError(f"multi_epoch must be None or (t0, t1), got {multi_epoch!r}")
-            t0, t1 = float(pair[0]), float(pair[1])
+            t0, t1 = float(two[0]), float(two[1])
             if not 0.0 <= t0 <= t1:
                 raise ValueError(
                     f"multi_epoch must be (t0, t1) with 0 <= t0 <= t1, got {multi_epoch}"
@@ -295,6 +306,9 @@ class MEKFFilter:
             with np.errstate(over="ignore", invalid="ignore"):
                 new, y, S, _ = mekf_step(self.consts, self.state, Z, H)
             healthy = np.isfinite(new.x).all() and all(np.isfinite(P).all() for P in new.P)
+            if healthy:  # the next forecast at the same input must not overflow
+                ahead = jacobian(self.consts, new.x, H)[0]
+                healthy = bool(np.isfinite(ahead * ahead).all())
         except np.linalg.LinAlgError:
             healthy, new, y, S = False, self.state, np.zeros(0), np.zeros(0)
         if not healthy:
@@ -311,14 +325,21 @@ class MEKFFilter:
         self.x_post = new.x
 
     def step(self, z: Any, h: Any) -> None:
-        """:meth:`predict`, then :meth:`update`."""
+        """:meth:`predict`, then :meth:`update` (the inputs checked first, so that a bad
+        one changes nothing)."""
+        H = self._h(h)
+        Z = None if z is None else as_finite_array("z", z, (self.n_outputs,))
         self.predict()
-        self.update(z, h)
+        self.update(Z, H)
 
     def predict_measurement(self, h: Any) -> tuple[FloatArray, FloatArray]:
         """The forecast f(h; x) (m,) and its linearised covariance H P H^T + R."""
-        y, H = jacobian(self.consts, self.state.x, self._h(h))
-        return y, _innovation_cov(self.consts, self.state.P, H)
+        with np.errstate(over="ignore", invalid="ignore"):
+            y, H = jacobian(self.consts, self.state.x, self._h(h))
+            S = _innovation_cov(self.consts, self.state.P, H)
+        if not (np.isfinite(y).all() and np.isfinite(S).all()):
+            raise ValueError("h is too large: the forecast or its covariance overflows")
+        return y, S
 
     def batch_filter(self, zs: Any, hs: Any) -> MEKFBatchResult:
         """Step through measurements zs (T, m) at inputs hs (T, n_in) (NaN rows of zs:

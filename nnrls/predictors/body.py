@@ -164,6 +164,8 @@ class BodyPredictor(ABC):
             raise ValueError(f"positions must have shape (T, J, 3), got {P.shape}")
         if np.isinf(P).any():
             raise ValueError("positions must not be infinite (a missing frame is NaN)")
+        if isinstance(label, bool) or not isinstance(label, int | np.integer):
+            raise TypeError(f"label must be an integer, got {label!r}")
         T, J, _ = P.shape
         N, M = self.n_past, self.horizon
         first = max(N, self.min_history) - 1
@@ -367,13 +369,18 @@ class BodyRLSPredictor(BodyPredictor):
         super().__init__(n_past=feature_map.n_past, horizon=feature_map.horizon)
         if reset not in ("trial", "keep"):
             raise ValueError(f"reset must be 'trial' or 'keep', got {reset!r}")
+        from ..filters import RLSPAAConfig
+
         self.feature_map = feature_map
-        self.F0, self.reset, self.options = float(F0), reset, dict(options)
+        self.F0 = check_range("F0", F0, 0.0, np.inf, low_open=True, high_open=True)
+        self.reset, self.options = reset, dict(options)
+        RLSPAAConfig.build(None, **self.options)  # the bank's options, checked now
         m = 3 * self.horizon
         self.W0 = None if var_w is None else as_covariance("var_w", var_w, m)
         self.scales = np.ones(self.horizon) if scales is None else np.asarray(scales, float)
-        if self.scales.shape != (self.horizon,) or not (self.scales > 0).all():
-            raise ValueError(f"scales must be {self.horizon} positive numbers")
+        good = np.isfinite(self.scales).all() and (self.scales > 0).all()
+        if self.scales.shape != (self.horizon,) or not good:
+            raise ValueError(f"scales must be {self.horizon} positive finite numbers")
         self.bank: RLSPAABank | None = None
 
     def fit(self, train: Any) -> BodyRLSPredictor:

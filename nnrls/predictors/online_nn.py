@@ -41,6 +41,16 @@ class _OnlineNetwork(Predictor):
     adaptive = True
 
     def __init__(self, feature_map: MLPFeatureMap, *, adapt: int | str, reset: str) -> None:
+        if not isinstance(feature_map, MLPFeatureMap):
+            raise TypeError(
+                f"feature_map must be an MLPFeatureMap, got {type(feature_map).__name__}"
+            )
+        n_layers = len(feature_map.hidden) + 1
+        ok = adapt == "all" or (
+            isinstance(adapt, int) and not isinstance(adapt, bool) and 1 <= adapt <= n_layers
+        )
+        if not ok:
+            raise ValueError(f"adapt must be 'all' or an int in 1..{n_layers}, got {adapt!r}")
         N, M = network_dims(feature_map, None, None)
         super().__init__(N, M)
         if reset not in ("trial", "keep"):
@@ -64,7 +74,12 @@ class _OnlineNetwork(Predictor):
         return self.R
 
     def _fit_windows(self, train: Any) -> tuple[FloatArray, FloatArray]:
-        S, X = training_windows(train, self.n_past, self.horizon)
+        if isinstance(train, str | bytes) or not hasattr(train, "__iter__"):
+            raise TypeError("train must be training trajectories (a TrajectorySet)")
+        trials = list(train)
+        if not trials:
+            raise ValueError("train must hold at least one training trajectory")
+        S, X = training_windows(trials, self.n_past, self.horizon)
         self.R = residual_covariance(X - self.feature_map.forward(S))
         return S, X
 
@@ -151,6 +166,8 @@ class MEKFPredictor(_OnlineNetwork):
         super().__init__(feature_map, adapt=adapt, reset=reset)
         self.gain = check_range("gain", gain, 0.0, np.inf, low_open=True, high_open=True)
         self.options = {"on_divergence": "reset", **options}
+        fm = feature_map  # the filter's options, checked now
+        MEKFFilter(_layers(fm), fm.activation, adapt=adapt, **self.options)
         self.P0: float | None = None
         self.filter: MEKFFilter | None = None
         if name is not None:

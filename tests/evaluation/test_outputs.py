@@ -132,3 +132,20 @@ def test_the_whole_body_rows_reach_results_csv_with_a_joint_column(tmp_path: Pat
     assert (tmp_path / "body.csv").is_file()
     # the one-joint tables do not mix the whole body in
     assert "cmu-body" not in rep.table1(res).index
+
+
+def test_a_users_data_set_gets_its_table_row_and_too_few_trials_are_refused() -> None:
+    from nnrls.data import generate_ti
+    from nnrls.data.trajectory import TrajectorySet
+    from nnrls.evaluation.runner import msee_table
+
+    ts = generate_ti(trials_per_class=3, seed=1)
+    mine = TrajectorySet(list(ts), "mine")
+    res = evaluate([], ["const-velocity"], ["causal"], quick=True, data={"mine": mine},
+                   progress=False, log=None)  # fmt: skip
+    assert list(msee_table(res.results).index) == ["mine"]
+    assert "mine" in rep.table1(res).index
+    two = TrajectorySet(list(ts)[:2], "two")
+    with pytest.raises(ValueError, match="at least 3"):
+        evaluate([], ["const-velocity"], ["causal"], quick=True, data={"two": two},
+                 progress=False, log=None)  # fmt: skip
