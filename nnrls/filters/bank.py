@@ -17,7 +17,8 @@ model, :mod:`nnrls.filters.fused`), for each joint j:
 with the forecast covariance :math:`S_j = (\phi_j^T N_j\phi_j)\,W_j + e_j e_j^T + W_j`,
 :math:`e_j = E_j\phi_j`. A joint not observed this frame (``mask[j]`` False) gets the
 time update only, as ``RLSPAAFilter.step(None)`` does. It equals J separate filters to
-rounding (``tests/filters/test_bank.py``: 1e-12).
+rounding (``tests/filters/test_bank.py``: theta to 1e-12, F and the covariances to 1e-9
+relative).
 
 Examples
 --------
