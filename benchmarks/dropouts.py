@@ -8,10 +8,9 @@ exist. Prints the ratio (dropouts / clean) per method and writes JSON.
 
 An adaptive network learns only from windows and targets that were observed in full:
 with 10 % of frames missing about half the N + M = 6-frame pairs are incomplete, so it
-adapts on half the data. Measured with 10 % dropouts, the default ``rls-paa``'s MSEE
-rose 2.1 to 3.1 times, the cross-validated ``rls-paa-tuned`` and the fixed predictors'
-0.5 to 1.5 times: the cost is in the adaptation's early transient, which a slower gain
-makes smaller.
+adapts on half the data. The methods that need the cross-validated selection
+(``rls-paa-cv``, ``mix-cv``) are fitted by :func:`~nnrls.evaluation.fit.fit_method`, which
+reuses the evaluation's cached selection when there is one.
 """
 
 from __future__ import annotations
@@ -25,10 +24,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from nnrls.data import load_dataset
-from nnrls.evaluation.methods import build_method, train_networks
+from nnrls.data import load_dataset, prepare
+from nnrls.data.glitches import mark_glitches
+from nnrls.evaluation.fit import fit_method
+from nnrls.evaluation.methods import SELECTED, build_method, train_networks
 
-METHODS = ("rls-paa", "rls-paa-tuned", "nn-static", "kalman-cv", "const-velocity")
+METHODS = ("rls-paa", "rls-paa-cv", "mix-cv", "nn-static", "kalman-cv", "const-velocity")
 
 
 def measure(
@@ -36,12 +37,16 @@ def measure(
 ) -> list[dict[str, object]]:
     """Clean and gappy MSEE (m^2) of each method on up to `trials` test trials."""
     train, test = load_dataset(dataset)
+    train, test = prepare(mark_glitches(train)), prepare(mark_glitches(test))
     nets = train_networks(dataset, train)
     rows: list[dict[str, object]] = []
     for method in tqdm(methods, desc=dataset, unit="method"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            pred = build_method(method, nets, train)
+            if method in SELECTED:
+                pred = fit_method(train, method, name=dataset, progress=False)
+            else:
+                pred = build_method(method, nets, train)
         clean_sq, gap_sq, gap_n = [], 0.0, 0
         for i, tr in enumerate(list(test)[:trials]):
             P = np.asarray(tr.positions)

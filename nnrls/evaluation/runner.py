@@ -38,6 +38,7 @@ from ..data import (
 from ..data.glitches import mark_glitches
 from ..predictors import PROTOCOLS, TrialResult
 from .body import BODY_DATASETS, BODY_METHODS, BodyRun, run_body
+from .estimate import estimate as _estimate
 from .methods import (
     ADAPTIVE_NETWORKS,
     BACKEND,
@@ -149,37 +150,6 @@ def _networks_task(
     # one torch thread per task (and torch is not imported when the cache has them)
     N, M = dims
     return train_networks(name, train, epochs=epochs, seed=seed, threads=1, n_past=N, horizon=M)
-
-
-def _estimate(
-    log: Any,
-    net_tasks: list[tuple[Any, ...]],
-    cand_tasks: list[tuple[Any, ...]],
-    selections: int,
-    methods: int,
-    jobs: int,
-    quick: bool,
-) -> None:
-    """Log a rough estimate of the run's time (networks to train, selections, methods)."""
-    from ..data import make_windows
-    from ..training import PAPER_CONFIG, TrainConfig, cache_path
-    from .selection import candidate_config
-
-    missing = 0
-    for name, train, epochs, seed, (N, M) in net_tasks:
-        w = make_windows(train, N, M, smooth=False)
-        cfg = TrainConfig(seed=seed, epochs=epochs or PAPER_CONFIG.epochs, n_past=N)
-        missing += not cache_path(w.S, w.X, cfg, name=f"{name}-rls").is_file()
-    for _, c, tag, (name, _, trials, seed, epochs, _, (N, M)) in cand_tasks:
-        w = make_windows(trials, N, M, smooth=False)
-        cfg = candidate_config(c, seed, epochs, N)
-        missing += not cache_path(w.S, w.X, cfg, name=f"{name}-{c}-{tag}").is_file()
-    per_net, per_sel, per_method = (2.0, 15.0, 0.5) if quick else (12.0, 150.0, 3.5)
-    seconds = (missing * per_net + selections * per_sel + methods * per_method) / max(jobs, 1)
-    log(
-        f"estimated time: about {max(1, round(seconds / 60))} min ({missing} networks to "
-        f"train, {selections} selections to run, {methods} method runs; --jobs {jobs})"
-    )
 
 
 def _network_or_candidate(kind: str, args: tuple[Any, ...]) -> Any:

@@ -200,3 +200,28 @@ def test_bad_input_raises_clearly_and_leaves_the_state(rng: np.random.Generator)
     with pytest.raises(FilterDivergenceError):
         for _ in range(5):
             bad.step(np.full(3, 1e300), rng.normal(size=5) * 1e100)
+
+
+def test_whitened_last_layer_makes_neuron_blocks_exact(rng: np.random.Generator) -> None:
+    # a full R: in output units neuron blocks are an approximation; with the last layer
+    # written in whitened units (output = L z, R = L L^T) they equal the joint EKF
+    layers = _layers(rng)
+    A = rng.normal(size=(3, 3))
+    R = A @ A.T + 0.1 * np.eye(3)
+    L = np.linalg.cholesky(R)
+    W, b = layers[-1]
+    Az = np.linalg.solve(L, np.column_stack([W.T, b]))
+    white = [*layers[:-1], (Az[:, :-1].T, Az[:, -1])]
+    joint = MEKFFilter(layers, adapt=1, blocks="joint", R=R, P0=0.3)
+    neuron = MEKFFilter(white, adapt=1, blocks="neuron", R=R, P0=0.3, output_matrix=L)
+    joint_white = MEKFFilter(white, adapt=1, blocks="joint", R=R, P0=0.3, output_matrix=L)
+    for _ in range(50):
+        h, z = rng.normal(size=5), rng.normal(size=3)
+        for f in (joint, neuron, joint_white):
+            f.step(z, h)
+        np.testing.assert_allclose(neuron.predict_measurement(h)[0],
+                                   joint_white.predict_measurement(h)[0], atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(neuron.x, joint_white.x, atol=1e-12)
+    np.testing.assert_allclose(neuron.P, joint_white.P, atol=1e-12)
+    h = rng.normal(size=5)
+    assert joint.predict_measurement(h)[0].shape == (3,)  # the unwhitened one still runs
