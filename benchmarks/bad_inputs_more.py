@@ -54,6 +54,10 @@ def cases(check: Any, net: Any, train: Any) -> list[Any]:
             lambda b: b.step(ok_z, ok_phi, mask=np.ones(2, bool)),
             ("mask",),
         ),
+        "a huge finite z (1e200)": (
+            lambda b: b.step(np.full((3, 2), 1e200), ok_phi),
+            ("health check",),
+        ),
         "forecast phi of the wrong shape": (
             lambda b: b.predict_measurement(np.ones((3, 5))),
             ("phi",),
@@ -94,6 +98,11 @@ def cases(check: Any, net: Any, train: Any) -> list[Any]:
         "complex h": (lambda f: f.step(z, h * 1j), ("h",)),
         "string z": (lambda f: f.step("z", h), ("z",)),
         "forecast h with NaN": (lambda f: f.predict_measurement(np.full(4, np.nan)), ("h",)),
+        "a huge finite z (1e200)": (lambda f: f.step(np.full(2, 1e200), h), ("health check",)),
+        "a forecast that overflows": (
+            lambda f: f.predict_measurement(np.full(4, 1e200)),
+            ("h",),
+        ),
         "batch zs with inf": (
             lambda f: f.batch_filter(np.full((2, 2), np.inf), np.zeros((2, 4))),
             ("zs",),

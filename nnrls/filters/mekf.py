@@ -329,8 +329,13 @@ class MEKFFilter:
         one changes nothing)."""
         H = self._h(h)
         Z = None if z is None else as_finite_array("z", z, (self.n_outputs,))
+        prior = self.x_prior
         self.predict()
-        self.update(Z, H)
+        try:
+            self.update(Z, H)
+        except FilterDivergenceError:
+            self.x_prior = prior  # a refused step changes nothing
+            raise
 
     def predict_measurement(self, h: Any) -> tuple[FloatArray, FloatArray]:
         """The forecast f(h; x) (m,) and its linearised covariance H P H^T + R."""
