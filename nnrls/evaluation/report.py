@@ -171,13 +171,13 @@ def format_console(result: EvaluationResult) -> str:
         row.append(f"{cell(ds, best)} {best}" if best else "-")
         rows.append(row)
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
-    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    fmt = " ".join(f"{{:<{w}}}" for w in widths)
     lines = []
     if result.quick:
         lines.append("Quick run: a few trials and 5 epochs; these are not the paper's numbers.")
     lines.append("MSEE (cm^2) on held-out trials, causal protocol; the paper's in parentheses.")
-    lines += [fmt.format(*head), fmt.format(*["-" * w for w in widths])]
-    lines += [fmt.format(*r) for r in rows]
+    lines += [fmt.format(*head).rstrip(), fmt.format(*["-" * w for w in widths])]
+    lines += [fmt.format(*r).rstrip() for r in rows]
     lines.append("Every method and protocol: table1.md, horizons.csv, results.csv.")
     for name, why in result.skipped.items():
         lines.append(f"Skipped {name}: {why}"[:100])
