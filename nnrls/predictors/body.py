@@ -134,6 +134,9 @@ class BodyPredictor(ABC):
 
     name = "body"
     min_history = 2
+    #: forecasts from stand-ins across a gap, with the covariance widened (the Kalman
+    #: filter predicts through gaps itself)
+    imputes = True
 
     def __init__(self, *, n_past: int = 3, horizon: int = 3) -> None:
         self.n_past = check_int("n_past", n_past)
@@ -178,18 +181,43 @@ class BodyPredictor(ABC):
         targets = np.full((K, J, 3 * M), np.nan)
         valid = np.zeros((K, J), dtype=bool)
         steps = np.zeros(K)
+        filled = P.copy()  # missing frames replaced by stand-ins, causally
+        last = np.full(J, -(10**9))  # the newest observed frame of each joint
+        widen = (np.arange(1, M + 1)[None, :]).astype(float)
         for k in range(T - M):
             t0 = time.perf_counter()
-            self._observe(k, P, seen)
+            _stand_in(filled, seen, k)
+            last[seen[k]] = k
+            self._observe(k, filled, seen)
             if k < first:
                 continue
             i = k - first
-            means[i], covs[i] = self._forecast(k, P)
+            means[i], covs[i] = self._forecast(k, filled)
+            if self.imputes:  # across a gap, widen as the one-joint predictors do
+                gap = k - last
+                gap[(gap == 0) & ~seen[max(k - N + 1, 0) : k + 1].all(axis=0)] = 1
+                if (gap > 0).any():
+                    g = np.minimum(gap, T)[:, None].astype(float)
+                    d = (g + widen) / widen  # (J, M)
+                    covs[i] = covs[i] * (d * d)[:, :, None, None]
             steps[i] = time.perf_counter() - t0
             targets[i] = P[k + 1 : k + M + 1].transpose(1, 0, 2).reshape(J, 3 * M)
             lo = k - max(N, self.min_history) + 1
             valid[i] = seen[lo : k + M + 1].all(axis=0)
         return BodyForecast(np.arange(first, first + K), means, covs, targets, valid, steps)
+
+
+def _stand_in(filled: FloatArray, seen: np.ndarray, k: int) -> None:
+    """Replace the unobserved joints of frame k by constant-velocity extrapolation of the
+    (filled) frames k-1 and k-2, as :meth:`Predictor._stand_in` does for one joint."""
+    miss = ~seen[k]
+    if not miss.any() or k == 0:
+        return
+    prev = filled[k - 1, miss]
+    if k >= 2:
+        two = 2.0 * prev - filled[k - 2, miss]
+        prev = np.where(np.isfinite(two), two, prev)
+    filled[k, miss] = prev
 
 
 def _extrapolate(P: FloatArray, k: int, M: int) -> FloatArray:
@@ -253,6 +281,7 @@ class BodyKalmanCV(BodyPredictor):
 
     name = "kalman-cv"
     min_history = 1
+    imputes = False
 
     def __init__(
         self,
@@ -416,9 +445,9 @@ class BodyRLSPredictor(BodyPredictor):
         if bank is None:  # pragma: no cover - set by _start
             raise ValueError("call run_trial")
         if k >= N - 1:
-            s = self._window(k, P)
-            ok = seen[k - N + 1 : k + 1].all(axis=0)
-            s[~ok] = 0.0
+            s = self._window(k, P)  # P holds stand-ins for missing frames
+            ok = np.isfinite(s).all(axis=1)
+            s[~ok] = 0.0  # a joint not yet seen: no forecast (NaN below)
             fm = self.feature_map
             self._pending[k] = (fm.phi(s), fm.offset(s))  # all joints, one batched call
         j = k - M

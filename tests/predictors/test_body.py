@@ -14,6 +14,7 @@ from nnrls.predictors import ConstantVelocityPredictor, KalmanPredictor, SemiAda
 from nnrls.predictors.body import (
     BodyConstantVelocity,
     BodyKalmanCV,
+    BodyPredictor,
     BodyRLSPredictor,
     body_windows,
 )
@@ -153,3 +154,24 @@ def test_cmu_body_has_31_joints_of_constant_bone_length() -> None:
     for fit, held in folds:
         # no take has segments on both sides of a fold
         assert not {take_of(body[i]) for i in fit} & {take_of(body[i]) for i in held}
+
+
+@pytest.mark.parametrize("kind", ["cv", "kalman", "rls"])
+def test_a_dropout_keeps_every_forecast_finite_and_widens_it(
+    rng: np.random.Generator, kind: str
+) -> None:
+    P = _walk(rng, T=60)
+    P[30:34, 1] = np.nan  # joint 1 lost for four frames
+    pred: BodyPredictor
+    if kind == "cv":
+        pred = BodyConstantVelocity(cov=np.eye(9) * 1e-4)
+    elif kind == "kalman":
+        pred = BodyKalmanCV(q=3e-6, r=2e-7)
+    else:
+        pred = BodyRLSPredictor(_net(rng), F0=0.5, var_w=np.eye(9) * 1e-4)
+    res = pred.run_trial(P)
+    assert np.isfinite(res.means).all() and np.isfinite(res.covs).all()
+    k = list(res.times)
+    before, during = k.index(28), k.index(33)
+    assert np.trace(res.covs[during, 1, 0]) > np.trace(res.covs[before, 1, 0])
+    assert not res.valid[during, 1] and res.valid[during, 0]
