@@ -11,6 +11,14 @@ Run ``python benchmarks/bench_evaluate.py [--jobs 2] [--cold] [--datasets ...]``
 * the peak memory of the process and its workers together (resident set sizes summed,
   sampled every 0.2 s; needs psutil, which dask brings).
 
+With ``--workers 1 2`` it runs once per number of workers on a Dask cluster of that
+many single-threaded worker processes (``--scheduler local``, or ``--scheduler
+tcp://host:port`` of a cluster you started, whose workers are then counted) and prints
+the scaling table: workers, wall time, task seconds, speed-up and efficiency (task
+seconds over workers times wall), so that the gain of more workers can be predicted
+(the wall time is at least the task seconds over the workers, and at least the longest
+task).
+
 Writes the numbers as JSON. Needs the data (``NNRLS_DATA``).
 """
 
@@ -72,7 +80,13 @@ class PeakMemory:
             self._thread.join()
 
 
-def run(datasets: list[str], jobs: int, cold: bool) -> dict[str, Any]:
+def run(
+    datasets: list[str],
+    jobs: int,
+    cold: bool,
+    scheduler: str | None = None,
+    quick: bool = False,
+) -> dict[str, Any]:
     """One evaluation; its wall time, stage seconds and peak memory."""
     with tempfile.TemporaryDirectory() as tmp:
         saved = os.environ.get("NNRLS_CACHE")
@@ -81,7 +95,14 @@ def run(datasets: list[str], jobs: int, cold: bool) -> dict[str, Any]:
         try:
             with PeakMemory() as mem:
                 t0 = time.perf_counter()
-                res = evaluate(datasets, jobs=jobs, progress=True, log=lambda *_: None)
+                res = evaluate(
+                    datasets,
+                    jobs=jobs,
+                    scheduler=scheduler,
+                    quick=quick,
+                    progress=True,
+                    log=lambda *_: None,
+                )
                 wall = time.perf_counter() - t0
         finally:
             if cold:
@@ -94,7 +115,10 @@ def run(datasets: list[str], jobs: int, cold: bool) -> dict[str, Any]:
         "datasets": datasets,
         "jobs": jobs,
         "cold": cold,
+        "scheduler": scheduler,
+        "quick": quick,
         "wall_s": wall,
+        "longest_task_s": float(res.timings.seconds.max()) if len(res.timings) else 0.0,
         "task_s": float(stages.sum()),
         "stages_s": {str(k): float(v) for k, v in stages.items()},
         "peak_memory_mb": mem.peak / 2**20 if mem.peak else None,
@@ -107,9 +131,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--cold", action="store_true", help="start from an empty model cache")
     parser.add_argument("--datasets", nargs="+", default=None)
+    parser.add_argument("--quick", action="store_true", help="evaluate --quick")
+    parser.add_argument(
+        "--workers", type=int, nargs="+", default=None, help="scaling: runs on 1, 2, ... workers"
+    )
+    parser.add_argument(
+        "--scheduler", default="local", help="with --workers: 'local' or a scheduler address"
+    )
     parser.add_argument("--out", default="benchmarks/results/bench_evaluate.json")
     args = parser.parse_args(argv)
-    r = run(args.datasets or [*list_datasets(), *BODY_DATASETS], args.jobs, args.cold)
+    datasets = args.datasets or [*list_datasets(), *BODY_DATASETS]
+    if args.workers:
+        return scaling(datasets, args.workers, args.cold, args.scheduler, args.quick, args.out)
+    r = run(datasets, args.jobs, args.cold, quick=args.quick)
     cache = "cold (empty model cache)" if args.cold else "warm model cache"
     print(f"nnrls evaluate, --jobs {args.jobs}, {cache}: {r['wall_s']:.1f} s wall")
     if r["peak_memory_mb"] is not None:
@@ -122,6 +156,31 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": platform.platform(), **r}, indent=2) + "\n")
     print(f"wrote {out}")
+    return 0
+
+
+def scaling(
+    datasets: list[str], workers: list[int], cold: bool, scheduler: str, quick: bool, out: str
+) -> int:
+    """The scaling table: one run per number of workers (each cold if `cold`)."""
+    rows = []
+    for w in workers:
+        if scheduler != "local":
+            print(f"{scheduler}: start {w} worker(s) there, then press Enter", flush=True)
+            input()
+        rows.append(run(datasets, w, cold, scheduler=scheduler, quick=quick))
+    base = rows[0]["wall_s"] * workers[0]
+    print(f"{'workers':>7} {'wall s':>8} {'task s':>8} {'longest':>8} {'speed-up':>9} {'eff.':>6}")
+    for w, r in zip(workers, rows, strict=True):
+        eff = r["task_s"] / (w * r["wall_s"]) if r["wall_s"] else float("nan")
+        print(
+            f"{w:>7} {r['wall_s']:>8.1f} {r['task_s']:>8.1f} {r['longest_task_s']:>8.1f} "
+            f"{base / r['wall_s']:>9.2f} {eff:>6.2f}"
+        )
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"machine": platform.platform(), "scaling": rows}, indent=2) + "\n")
+    print(f"wrote {path}")
     return 0
 
 
