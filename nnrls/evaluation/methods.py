@@ -14,8 +14,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from ..data import TrajectorySet, make_windows, prepare
 from ..data.windows import Leads, lead_frames
 from ..features import MLPFeatureMap
@@ -37,7 +35,12 @@ from ..predictors import (
 from ..predictors.identifier import identifier_network
 from ..training import PAPER_CONFIG, TrainConfig, train_cached
 from .online_selection import LAYERS, online_predictor
-from .selection import ACI_STEP, Selection, selected_network_predictor
+from .selection import (
+    ACI_STEP,
+    Selection,
+    build_aggregate,
+    selected_network_predictor,
+)
 
 __all__ = [
     "ADAPTIVE_NETWORKS",
@@ -56,8 +59,6 @@ __all__ = [
 ]
 
 ID_DELTA = 0.03
-#: Training frames the aggregation of ``mix-cv`` is warmed up on.
-WARM_FRAMES = 3000
 #: The RLS-PAA backend of the evaluation: compiled when numba is installed (the results
 #: agree with the numpy reference to 1e-12), numpy otherwise.
 BACKEND = "compiled" if compiled_available() else "numpy"
@@ -169,23 +170,10 @@ class Setting:
         return [self.rls_cv(), static, self.kalman("cv"), self.kalman("ca"), cv]
 
     def aggregate(self) -> AggregatePredictor:
-        """The aggregation of :meth:`experts` (BOA, weights kept from trial to trial),
-        warmed up on training trials: run causally over up to :data:`WARM_FRAMES` frames
-        of whole training trials (evenly spaced), so that its first test forecasts are not
-        an equal-weight average of experts of which some diverge at long lead times; the
-        regret report starts afterwards (it covers the test trials only)."""
-        agg = AggregatePredictor(self.experts(), method="boa", reset="keep")
-        order = np.linspace(0, len(self.train) - 1, len(self.train)).astype(int)
-        used = 0
-        for i in order[:: max(1, len(order) // 40)]:
-            tr = self.train[int(i)]
-            agg.run_trial(tr.positions, tr.label)
-            used += len(tr)
-            if used >= WARM_FRAMES:
-                break
-        agg.experts = self.experts()  # the experts start the test as fitted, the weights warm
-        agg.clear_regret()
-        return agg
+        """The aggregation of :meth:`experts` with the setting the folds chose (rule and
+        reset; :func:`~nnrls.evaluation.selection.build_aggregate`: with kept weights,
+        warmed up on training trials). The regret report covers the test trials only."""
+        return build_aggregate(self.experts, self.train, self.selected().aggregation)
 
     def online(self, kind: str, adapt: int | str) -> Predictor:
         """The MEKF, SGD or Adam row on the paper's network, with the selected setting."""

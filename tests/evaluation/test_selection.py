@@ -13,6 +13,7 @@ from nnrls.data import Trajectory, TrajectorySet
 from nnrls.evaluation import evaluate
 from nnrls.evaluation import runner as runner_module
 from nnrls.evaluation.selection import (
+    AGGREGATIONS,
     GRID,
     Adaptation,
     Selection,
@@ -51,6 +52,8 @@ def test_calibration_scales_give_95_percent_on_the_calibration_rows() -> None:
 def test_a_selection_round_trips_through_json() -> None:
     sel = Selection("ti", "rel-residual", GRID[3], (1.0, 2.0, 3.0), 0.9, (1.1, 1.2, 1.3), ())
     assert Selection.from_json(sel.to_json()) == sel
+    other = Selection("ti", "paper", GRID[1], (1.0,), 0.0, (), (), aggregation=AGGREGATIONS[3])
+    assert Selection.from_json(other.to_json()).aggregation == ("ml-poly", "trial")
     assert Adaptation(0.0, 1.0, "trial").label == "static"
 
 
@@ -84,3 +87,11 @@ def test_the_selection_never_reads_a_test_trial(
     table = a.selection_table()
     assert {"dataset", "candidate", "fold", "metric", "value", "chosen"} <= set(table.columns)
     assert table.chosen.any()
+    # the aggregation of mix-cv: its four settings scored on every fold, the one with
+    # the lowest mean held-out MSEE chosen (and used)
+    agg = table[table.candidate.str.startswith("mix-cv ")]
+    assert set(agg.candidate) == {f"mix-cv {m} {r}" for m, r in AGGREGATIONS}
+    means = agg.groupby("candidate").value.mean()
+    assert set(agg[agg.chosen].candidate) == {means.idxmin()}
+    chosen = a.selections[(0, "ti")].aggregation
+    assert f"mix-cv {chosen[0]} {chosen[1]}" == means.idxmin()
