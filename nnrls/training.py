@@ -15,6 +15,7 @@ and offset.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -313,6 +314,25 @@ def _data_hash(S: FloatArray, X: FloatArray) -> str:
     return h.hexdigest()
 
 
+#: The modules whose code makes a network: a change to any of them is a new cache key.
+TRAINING_CODE = ("training.py", "parameterization.py", "features.py", "activations.py",
+                 "data/windows.py")  # fmt: skip
+
+
+@functools.cache
+def code_hash(*files: str) -> str:
+    """SHA-256 (16 hex digits) of the source of `files` (paths inside the package; by
+    default :data:`TRAINING_CODE`), so that caches are keyed by the code that made them
+    as well as by configuration and data: a changed training function trains again
+    rather than reusing a stale network."""
+    root = Path(__file__).parent
+    h = hashlib.sha256()
+    for name in files or TRAINING_CODE:
+        h.update(name.encode())
+        h.update((root / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def cache_path(
     S: Any, X: Any, config: TrainConfig, *, name: str = "model", cache: Path | None = None
 ) -> Path:
@@ -322,7 +342,13 @@ def cache_path(
     X = np.asarray(X, dtype=float)
     key = hashlib.sha256(
         json.dumps(
-            {"config": config.key(), "data": _data_hash(S, X), "v": __version__}, sort_keys=True
+            {
+                "config": config.key(),
+                "data": _data_hash(S, X),
+                "v": __version__,
+                "code": code_hash(),
+            },
+            sort_keys=True,
         ).encode()
     ).hexdigest()[:20]
     folder = cache if cache is not None else cache_dir() / "models"
@@ -343,7 +369,7 @@ def train_cached(
 
     Returns ``(feature_map, loaded_from_cache)``. Files live in
     ``cache_dir()/models`` (``$NNRLS_CACHE``), keyed by a SHA-256 of the configuration,
-    the windows and the package version.
+    the windows, the package version and the training code (:func:`code_hash`).
     """
     S = np.asarray(S, dtype=float)
     X = np.asarray(X, dtype=float)

@@ -26,6 +26,7 @@ import numpy as np
 from ._validation import FloatArray, check_int
 from .data.directory import cache_dir
 from .predictors.simlpe import LN_EPS, SiMLPeWeights, dct_matrix
+from .training import TRAINING_CODE, code_hash
 
 try:
     from importlib.metadata import version
@@ -33,6 +34,9 @@ try:
     __version__ = version("nnrls")
 except Exception:  # pragma: no cover - not installed
     __version__ = "0+unknown"
+
+#: The modules whose code makes a siMLPe network (besides :data:`~nnrls.training.TRAINING_CODE`).
+SIMLPE_CODE = ("training_simlpe.py", "predictors/simlpe.py")
 
 __all__ = ["SiMLPeConfig", "build_simlpe", "export_simlpe", "train_simlpe", "train_simlpe_cached"]
 
@@ -197,7 +201,8 @@ def train_simlpe_cached(
         h.update(str(arr.shape).encode())
         h.update(arr.tobytes())
     spec = {"config": asdict(config), "leads": list(leads), "data": h.hexdigest(),
-            "v": __version__, "model": "simlpe-1"}  # fmt: skip
+            "v": __version__, "model": "simlpe-1",
+            "code": code_hash(*TRAINING_CODE, *SIMLPE_CODE)}  # fmt: skip
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
     folder = cache if cache is not None else cache_dir() / "models"
     folder.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,8 @@ from ..data.directory import cache_dir
 from ..data.windows import lead_frames
 from ..predictors.body import BodyForecast, BodyPredictor
 from ..predictors.simlpe import SiMLPePredictor, SiMLPeRLSPredictor, SiMLPeWeights, windows
-from ..training_simlpe import SiMLPeConfig, __version__, train_simlpe_cached
+from ..training import TRAINING_CODE, code_hash
+from ..training_simlpe import SIMLPE_CODE, SiMLPeConfig, __version__, train_simlpe_cached
 from .body import BodySelection, body_folds, cached_body_selection, choose_setting, take_of
 from .methods import BACKEND
 from .selection import Adaptation
@@ -135,6 +136,9 @@ def select_simlpe(
     return choose_setting(train, n_folds, _grid(quick), "simlpe-rls", runner, L, path)
 
 
+_CODE_FILE = "evaluation/body_simlpe.py"
+
+
 def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, leads: Any) -> Path:
     """The cache file of a ``simlpe-rls`` selection (keyed by data, grid and version)."""
     h = hashlib.sha256()
@@ -145,7 +149,8 @@ def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, leads: 
     spec = {"data": h.hexdigest(), "folds": n_folds, "quick": quick, "seed": seed,
             "leads": list(lead_frames(leads)), "grid": [asdict(a) for a in _grid(quick)],
             "config": asdict(SIMLPE_QUICK if quick else SIMLPE_CONFIG),
-            "history": scoring_history(train.name), "v": __version__}  # fmt: skip
+            "history": scoring_history(train.name), "v": __version__,
+            "code": code_hash(*TRAINING_CODE, *SIMLPE_CODE, _CODE_FILE)}  # fmt: skip
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
     return cache_dir() / "selection" / f"simlpe-{train.name}-{key}.json"
 

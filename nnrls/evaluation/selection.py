@@ -56,7 +56,14 @@ from ..features import MLPFeatureMap
 from ..gaussian import chi2_quantile, log_pdf_batch
 from ..predictors import AggregatePredictor, KalmanPredictor, Predictor, SemiAdaptivePredictor
 from ..predictors.base import TrialResult
-from ..training import PAPER_CONFIG, TrainConfig, __version__, train_cached
+from ..training import (
+    PAPER_CONFIG,
+    TRAINING_CODE,
+    TrainConfig,
+    __version__,
+    code_hash,
+    train_cached,
+)
 from .online_selection import GUARD, MAX_FRAMES, ONLINE_GRID, QUICK_ONLINE_GRID
 
 __all__ = [
@@ -301,6 +308,15 @@ class Selection:
         )
 
 
+#: The modules whose code makes a selection (besides the networks' :data:`TRAINING_CODE`).
+SELECTION_CODE = (
+    "evaluation/selection.py",
+    "evaluation/online_selection.py",
+    "predictors/aggregation.py",
+    "predictors/semi_adaptive.py",
+)
+
+
 def _aggregation(value: Any) -> tuple[str, str]:
     """A stored aggregation setting, checked against :data:`AGGREGATIONS`."""
     pair = (str(value[0]), str(value[1]))
@@ -366,6 +382,7 @@ def _cache_key(
         "online": ONLINE_STEP,
         "layers": [ONLINE_GRID, QUICK_ONLINE_GRID, MAX_FRAMES, GUARD],
         "aggregations": [AGGREGATIONS, AGG_FRAMES, WARM_FRAMES],
+        "code": code_hash(*TRAINING_CODE, *SELECTION_CODE),
         "v": __version__,
     }
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
