@@ -258,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="5 epochs and 2 folds: a check, not a model"
     )
     tr.add_argument("--epochs", type=positive_int, default=None, help="training epochs (100)")
+    tr.add_argument(
+        "--jobs", type=positive_int, default=1, help="parallel processes for --data (default 1)"
+    )
     tr.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     tr.add_argument("--folds", type=positive_int, default=3, help="selection folds (default 3)")
     tr.add_argument("--n-past", type=positive_int, default=3, help="history N (default 3)")

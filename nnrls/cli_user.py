@@ -139,8 +139,9 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
         log(f"fitting {args.method} on {_plural(len(ts), 'trial')} ({ts.n_frames} frames) "
             f"of {args.data}")  # fmt: skip
     try:
-        options = {**run_options(args), "horizon": train_leads(args, ts)}
-        pred = fit_method(ts, args.method, epochs=args.epochs, progress=progress, **options)
+        options = {**run_options(args), "horizon": train_leads(args, ts), "jobs": args.jobs}
+        pred = fit_method(ts, args.method, epochs=args.epochs, progress=progress, log=log,
+                          **options)  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     from .data.recordings import sha256

@@ -1,47 +1,267 @@
-"""A rough estimate of an evaluation's time, logged at its start."""
+"""The time an evaluation (or a fit) will take, from the measured costs of its stages.
+
+Every run of ``nnrls evaluate`` and ``nnrls train`` records what each of its stages
+took (``timings.csv``: task seconds per data set and stage, with whether the data set's
+networks and selection had to be made, ``cold``) in a cost book in the cache
+(``$NNRLS_CACHE/costs.csv``, :func:`record`). The estimate printed at the start of the
+next run (:func:`estimate_seconds`) adds up, for the stages it will run:
+
+* a built-in data set's stage: its last measured seconds (same data set, quick or not,
+  lead set, cold or warm);
+* a stage never measured on that data set (your own data, say): the median rate in
+  seconds per frame of that stage over the data sets measured, times the frames (the
+  training frames for networks, fits and selections, the test frames for the methods);
+
+then spreads each phase (networks, fits, selection, methods; the whole body and the
+planning lead times each in their own phases) over the workers, at least its longest
+task, and adds the measured overhead of a run (data loading, reports, figures). Before
+this machine has measured anything, the book shipped with the package is used
+(``reference_costs.csv``: measured on a 2-core machine with ``benchmarks/
+bench_evaluate.py --write-costs``); the first run then replaces it by measurements made
+here. When a run ends, the time it took is logged beside its estimate.
+"""
 
 from __future__ import annotations
 
+import csv
+import io
+import math
+import os
+import statistics
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
 from typing import Any
 
-__all__ = ["estimate"]
+from ..data.directory import cache_dir
+
+__all__ = [
+    "CACHED_STAGES",
+    "CostBook",
+    "PlannedStage",
+    "estimate_seconds",
+    "format_minutes",
+    "merge_books",
+    "phase_of",
+    "record",
+    "wall_seconds",
+]
+
+#: Stages whose work is cached (networks, selections): cheap when the data set is warm.
+CACHED_STAGES = (
+    "networks",
+    "networks (selection)",
+    "selection",
+    "selection (online)",
+    "simlpe networks",
+    "simlpe selection",
+)
+FIELDS = ("quick", "lead_set", "dataset", "stage", "cold", "seconds", "tasks", "longest",
+          "frames")  # fmt: skip
 
 
-def estimate(
-    log: Any,
-    net_tasks: list[tuple[Any, ...]],
-    cand_tasks: list[tuple[Any, ...]],
-    selections: int,
-    methods: int,
-    jobs: int,
+@dataclass(frozen=True)
+class PlannedStage:
+    """One stage of one data set that a run will make."""
+
+    dataset: str
+    stage: str
+    cold: bool
+    frames: int
+    lead_set: str = "horizon"
+
+
+@dataclass
+class CostBook:
+    """Measured stage costs: ``(quick, lead_set, dataset, stage, cold) -> (seconds,
+    tasks, longest task, frames)`` and the overhead of a run per quick mode."""
+
+    rows: dict[tuple[bool, str, str, str, bool], tuple[float, int, float, int]]
+    source: str
+
+    @classmethod
+    def load(cls) -> CostBook:
+        """This machine's book (the cache's), else the one shipped with the package."""
+        path = cache_dir() / "costs.csv"
+        if path.is_file():
+            try:
+                return cls(_parse(path.read_text()), str(path))
+            except (ValueError, KeyError):
+                pass  # an unreadable book is replaced at the end of the run
+        text = resources.files("nnrls.evaluation").joinpath("reference_costs.csv").read_text()
+        return cls(_parse(text), "reference")
+
+    def seconds(self, quick: bool, s: PlannedStage) -> tuple[float, int, float]:
+        """(task seconds, tasks, longest task) of stage `s`, measured or by rate."""
+        key = (quick, s.lead_set, s.dataset, s.stage, s.cold)
+        hit = self.rows.get(key)
+        if hit is None and s.stage not in CACHED_STAGES:  # a method costs the same warm
+            hit = self.rows.get((quick, s.lead_set, s.dataset, s.stage, not s.cold))
+        if hit is not None:
+            sec, tasks, longest, frames = hit
+            scale = s.frames / frames if frames and s.frames else 1.0
+            return sec * scale, tasks, longest * scale
+        rates = [
+            (sec / frames, tasks, longest / frames)
+            for (q, ls, _, st, c), (sec, tasks, longest, frames) in self.rows.items()
+            if q == quick and st == s.stage and c == s.cold and frames > 0
+            and ls == s.lead_set
+        ]  # fmt: skip
+        if not rates:
+            return 0.0, 0, 0.0
+        rate = statistics.median(r[0] for r in rates)
+        tasks = int(statistics.median(r[1] for r in rates))
+        longest = statistics.median(r[2] for r in rates)
+        return rate * s.frames, tasks, longest * s.frames
+
+    def overhead(self, quick: bool) -> float:
+        """The measured seconds of a run outside its tasks."""
+        hit = self.rows.get((quick, "*", "*", "overhead", True))
+        return hit[0] if hit is not None else 0.0
+
+
+def _parse(text: str) -> dict[tuple[bool, str, str, str, bool], tuple[float, int, float, int]]:
+    out = {}
+    for r in csv.DictReader(io.StringIO(text)):
+        key = (r["quick"] == "True", r["lead_set"], r["dataset"], r["stage"], r["cold"] == "True")
+        out[key] = (float(r["seconds"]), int(r["tasks"]), float(r["longest"]), int(r["frames"]))
+    return out
+
+
+def phase_of(dataset: str, stage: str, body: Iterable[str]) -> str:
+    """The phase a stage runs in (the stages of one phase run in parallel)."""
+    prefix = "planning " if stage.startswith("planning ") else ""
+    base = stage.removeprefix("planning ")
+    kind = (
+        "networks" if base in ("networks", "networks (selection)")
+        else "fits" if base.startswith("fit ")
+        else "selection" if base in ("selection", "selection (online)")
+        else base if base in ("simlpe networks", "simlpe selection")
+        else "methods"
+    )  # fmt: skip
+    where = dataset if dataset in set(body) else "sets"
+    return f"{prefix}{where} {kind}"
+
+
+def wall_seconds(
+    stages: Sequence[tuple[str, float, int, float]], jobs: int, overhead: float
+) -> float:
+    """Wall seconds of `stages` (phase, task seconds, tasks, longest task) on `jobs`
+    workers: per phase the larger of its task seconds over the workers it can use and
+    its longest task, plus `overhead`."""
+    total: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0, 0.0])
+    for phase, sec, tasks, longest in stages:
+        t = total[phase]
+        t[0] += sec
+        t[1] += tasks
+        t[2] = max(t[2], longest)
+    wall = overhead
+    for sec, n_tasks, longest in total.values():
+        workers = max(1, min(jobs, int(n_tasks) or 1))
+        wall += max(sec / workers, longest)
+    return wall
+
+
+def estimate_seconds(
+    planned: Sequence[PlannedStage],
+    *,
     quick: bool,
+    jobs: int,
+    body: Iterable[str] = (),
+    book: CostBook | None = None,
+) -> float:
+    """The wall seconds of a run of the `planned` stages on `jobs` workers."""
+    book = book or CostBook.load()
+    body = tuple(body)
+    rows = []
+    for s in planned:
+        sec, tasks, longest = book.seconds(quick, s)
+        stage = s.stage if s.lead_set != "planning" else f"planning {s.stage}"
+        rows.append((phase_of(s.dataset, stage, body), sec, tasks, longest))
+    return wall_seconds(rows, jobs, book.overhead(quick))
+
+
+def record(
+    timings: Iterable[dict[Any, Any]],
+    *,
+    quick: bool,
+    jobs: int,
+    wall: float,
+    cold: dict[str, bool],
+    frames: dict[tuple[str, str], int],
+    body: Iterable[str] = (),
+    lead_set: str = "horizon",
+    path: Path | None = None,
+) -> Path | None:
+    """Add a finished run's stage costs to this machine's book (the cache's
+    ``costs.csv``; the run's own rows replace older ones of the same key).
+
+    `timings` are the run's rows (dataset, stage, seconds, seed); `cold` says per data
+    set whether its networks and selection were made; `frames` gives per (data set,
+    ``"train"`` or ``"test"``) the frames per seed. The overhead is the wall time the
+    phases do not explain. Returns the book's path, or None when the cache is not
+    writable (the estimate then keeps the older book)."""
+    body = tuple(body)
+    per: dict[tuple[str, str, str], list[float]] = defaultdict(list)
+    seeds: dict[tuple[str, str, str], set[object]] = defaultdict(set)
+    for t in timings:
+        stage = str(t["stage"])
+        ls = "planning" if stage.startswith("planning ") else lead_set
+        key = (ls, str(t["dataset"]), stage.removeprefix("planning "))
+        per[key].append(float(t["seconds"]))
+        seeds[key].add(t.get("seed"))
+    book = CostBook.load()
+    rows = dict(book.rows) if book.source != "reference" else {}
+    phases = []
+    for (ls, dataset, stage), secs in per.items():
+        n_seeds = max(1, len(seeds[(ls, dataset, stage)]))
+        basis = "train" if stage in CACHED_STAGES or stage.startswith("fit ") else "test"
+        f = frames.get((dataset, basis), 0)
+        c = cold.get(dataset, True)
+        rows[(quick, ls, dataset, stage, c)] = (
+            sum(secs) / n_seeds, max(1, len(secs) // n_seeds), max(secs), f
+        )  # fmt: skip
+        shown = stage if ls != "planning" else f"planning {stage}"
+        phases.append((phase_of(dataset, shown, body), sum(secs), len(secs), max(secs)))
+    over = max(0.0, wall - wall_seconds(phases, jobs, 0.0))
+    rows[(quick, "*", "*", "overhead", True)] = (over, 1, over, 0)
+    target = path or cache_dir() / "costs.csv"
+    try:
+        _write(target, rows)
+    except OSError:
+        return None
+    return target
+
+
+def format_minutes(seconds: float) -> str:
+    """``"about 40 s"``, ``"about 7 min"``."""
+    if not math.isfinite(seconds):
+        return "unknown"
+    if seconds < 90:
+        return f"about {max(5, round(seconds / 5) * 5)} s"
+    return f"about {round(seconds / 60)} min"
+
+
+def merge_books(target: Path, *sources: Path) -> None:
+    """Merge the rows of the books `sources` into `target` (later rows win); used by
+    ``benchmarks/bench_evaluate.py --write-costs`` to make the shipped book."""
+    rows = _parse(target.read_text()) if target.is_file() else {}
+    for src in sources:
+        rows.update(_parse(src.read_text()))
+    _write(target, rows)
+
+
+def _write(
+    target: Path, rows: dict[tuple[bool, str, str, str, bool], tuple[float, int, float, int]]
 ) -> None:
-    """Log a rough estimate of the run's time (networks to train, selections, methods)."""
-    from ..data import make_windows
-    from ..data.windows import lead_frames
-    from ..training import PAPER_CONFIG, TrainConfig, cache_path
-    from .selection import candidate_config
-
-    missing = 0
-    for name, train, epochs, seed, (N, M) in net_tasks:
-        w = make_windows(train, N, M, smooth=False)
-        cfg = TrainConfig(
-            seed=seed, epochs=epochs or PAPER_CONFIG.epochs, n_past=N, leads=lead_frames(M)
-        )
-        missing += not cache_path(w.S, w.X, cfg, name=f"{name}-rls").is_file()
-    for _, c, tag, (name, _, trials, seed, epochs, _, (N, M)) in cand_tasks:
-        w = make_windows(trials, N, M, smooth=False)
-        cfg = candidate_config(c, seed, epochs, N, M)
-        missing += not cache_path(w.S, w.X, cfg, name=f"{name}-{c}-{tag}").is_file()
-    per_net, per_sel, per_method = (2.0, 15.0, 0.5) if quick else (12.0, 150.0, 3.5)
-    seconds = (missing * per_net + selections * per_sel + methods * per_method) / max(jobs, 1)
-    log(
-        f"estimated time: about {max(1, round(seconds / 60))} min ({_n(missing, 'network')} "
-        f"to train, {_n(selections, 'selection')} to run, {_n(methods, 'method run')}; "
-        f"--jobs {jobs})"
-    )
-
-
-def _n(count: int, word: str) -> str:
-    """``1 network``, ``2 networks``."""
-    return f"{count} {word}" + ("" if count == 1 else "s")
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(FIELDS)
+    for (q, ls, d, st, c), (sec, tasks, longest, f) in sorted(rows.items(), key=str):
+        w.writerow([q, ls, d, st, c, f"{sec:.3f}", tasks, f"{longest:.3f}", f])
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    tmp.write_text(buf.getvalue())
+    tmp.replace(target)

@@ -16,6 +16,7 @@ Examples
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -25,8 +26,16 @@ from ..data.glitches import mark_glitches
 from ..data.windows import Leads, lead_frames
 from ..predictors import Predictor
 from ..predictors.labels import fallback_of
+from .estimate import CostBook, PlannedStage, estimate_seconds, format_minutes, record
 from .methods import METHODS, SELECTED, SHARED_FITS, build_method
-from .runner import _candidate_task, _fit_task, _networks_task, _selection_task, run_tasks
+from .runner import (
+    _candidate_task,
+    _fit_task,
+    _network_cached,
+    _networks_task,
+    _selection_task,
+    run_tasks,
+)
 from .selection import (
     CANDIDATES,
     PARTNERS,
@@ -52,10 +61,13 @@ def fit_method(
     horizon: Leads = 3,
     jobs: int = 1,
     progress: bool = True,
+    log: Any = None,
 ) -> Predictor:
     """`method` fitted on all of `train` (see the module); the selected settings, when
     the method has them, are in ``pred.selection``. `horizon` is M (lead times 1..M) or
-    the lead times in frames."""
+    the lead times in frames. With `log` (``print``, say), the estimated time at the
+    start and the time taken at the end (:mod:`~nnrls.evaluation.estimate`)."""
+    t0 = time.perf_counter()
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {list(METHODS)}")
     leads = lead_frames(horizon)
@@ -86,7 +98,25 @@ def fit_method(
                 for c in CANDIDATES:
                     args = (label, c, fit, seed, epochs, f"fold{f}", dims)
                     cand_tasks.append((c, f"fold{f}", args))
-    (nets, _), *cands = run_tasks(
+    wanted = sorted(
+        {f for f in SHARED_FITS if f == method}
+        | (set(PARTNERS) if method in SELECTED else set())
+        | ({"kalman-cv"} if method.startswith("particle") else set())
+    )
+    cold = not _network_cached((label, train, epochs, seed, dims)) or (
+        method in SELECTED and cached[1] is None
+    )
+    stages = ["networks", *(f"fit {f}" for f in wanted), f"build {method}"]
+    if method in SELECTED:
+        stages += ["networks (selection)", "selection", "selection (online)"]
+    planned = [PlannedStage(label, st, cold, train.n_frames) for st in stages]
+    book = CostBook.load()
+    guess = estimate_seconds(planned, quick=quick, jobs=jobs, book=book)
+    if log:
+        where = "measured on this machine" if book.source != "reference" else "shipped with nnrls"
+        log(f"estimated time: {format_minutes(guess)} ({'cold' if cold else 'cached'} "
+            f"networks, --jobs {jobs}; from stage costs {where})")  # fmt: skip
+    (nets, net_sec), *cands = run_tasks(
         _networks_or_candidates,
         [("paper", (label, train, epochs, seed, dims))]
         + [("candidate", t[2]) for t in cand_tasks],
@@ -100,20 +130,20 @@ def fit_method(
         else:
             fold_nets[(c, int(tag[4:]))] = net
     nets.candidates["paper"] = nets.rls
-    wanted = sorted(
-        {f for f in SHARED_FITS if f == method}
-        | (set(PARTNERS) if method in SELECTED else set())
-        | ({"kalman-cv"} if method.startswith("particle") else set())
-    )
+    timing = [{"dataset": label, "stage": "networks", "seconds": net_sec}]
+    timing += [{"dataset": label, "stage": "networks (selection)", "seconds": sec}
+               for _, sec in cands]  # fmt: skip
     fit_out = run_tasks(
         _fit_task, [(f, train, quick, dims) for f in wanted], desc="shared fits", **run
     )
     fits = {f: value for f, (value, _) in zip(wanted, fit_out, strict=True)}
+    timing += [{"dataset": label, "stage": f"fit {f}", "seconds": sec}
+               for f, (_, sec) in zip(wanted, fit_out, strict=True)]  # fmt: skip
     if method in SELECTED:
         selection = cached[1]
         if selection is None:
             kalman = {p: fits[p] for p in PARTNERS}
-            (sel, _), ((online, rows), _) = run_tasks(
+            (sel, sec_rls), ((online, rows), sec_online) = run_tasks(
                 _selection_task,
                 [(part, label, train, fold_nets, kalman, n_folds, quick)
                  for part in ("rls", "online")],
@@ -122,9 +152,19 @@ def fit_method(
             )  # fmt: skip
             selection = replace(sel, rows=sel.rows + tuple(rows), online=online)
             save_selection(Path(cached[0]), selection)
+            timing.append({"dataset": label, "stage": "selection", "seconds": sec_rls})
+            timing.append({"dataset": label, "stage": "selection (online)", "seconds": sec_online})
+    t_build = time.perf_counter()
     pred = build_method(
         method, nets, train, seed=seed, quick=quick, fits=fits, selection=selection
     )
+    timing.append({"dataset": label, "stage": f"build {method}",
+                   "seconds": time.perf_counter() - t_build})  # fmt: skip
+    wall = time.perf_counter() - t0
+    record(timing, quick=quick, jobs=jobs, wall=wall, cold={label: cold},
+           frames={(label, "train"): train.n_frames, (label, "test"): train.n_frames})  # fmt: skip
+    if log:
+        log(f"fitted in {wall:.0f} s (estimated {format_minutes(guess)})")
     pred.selection = selection  # type: ignore[attr-defined]
     names = train.label_names
     pred.set_labels(

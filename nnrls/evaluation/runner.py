@@ -39,7 +39,14 @@ from ..data.glitches import mark_glitches
 from ..data.windows import lead_frames, leads_from_ms
 from ..predictors import PROTOCOLS
 from .body import BODY_DATASETS, BODY_METHODS, run_body
-from .estimate import estimate as _estimate
+from .estimate import (
+    CACHED_STAGES,
+    CostBook,
+    PlannedStage,
+    estimate_seconds,
+    format_minutes,
+    record,
+)
 from .method_runs import frame_rate, method_task
 from .methods import (
     BACKEND,
@@ -294,8 +301,31 @@ def evaluate(
                 for c in CANDIDATES:
                     cand_tasks.append((key, c, tag, (name, c, fit, s, epochs, tag, dims)))
     net_tasks = [(name, sets[(s, name)][0], epochs, s, dims_of[(s, name)]) for s, name in keys]
-    _estimate(log, net_tasks, cand_tasks, sum(c[1] is None for c in cached.values()),
-              len(keys) * len(meths), jobs, quick)  # fmt: skip
+    top = lead_set != "planning"  # the planning study is a part of the run that made it
+    wanted = [
+        f
+        for f in SHARED_FITS
+        if f in meths
+        or (f in PARTNERS and wants_cv)
+        or (f == "kalman-cv" and any(m.startswith("particle") for m in meths))
+    ]
+    cold = {key[1]: not _network_cached(t) or (wants_cv and cached[key][1] is None)
+            for key, t in zip(keys, net_tasks, strict=True)}  # fmt: skip
+    if top:
+        planned = _planned(keys, sets, cold, meths_of, wanted, wants_cv, set_name)
+        plan_names = [n for n in PLANNING_DATASETS if n in names + body_names]
+        any_cold = any(cold.values()) if cold else True
+        planned += _book_stages(body_names, seed_list, any_cold, meths, "horizon")
+        if planning_ms is not None:
+            plan_m = [m for m in meths if m in PLANNING_METHODS or m in BODY_METHODS]
+            planned += _book_stages(plan_names, seed_list, any_cold, plan_m, "planning")
+        book = CostBook.load()
+        guess = estimate_seconds(planned, quick=quick, jobs=jobs, body=body_names, book=book)
+        where = "shipped with nnrls" if book.source == "reference" else "measured on this machine"
+        n_cold = sum(cold.values())
+        log(f"estimated time: {format_minutes(guess)} (networks and selections to make for "
+            f"{n_cold} of {_n(len(cold), 'data set')}, {_n(len(planned), 'stage')}, "
+            f"--jobs {jobs}; from stage costs {where})")  # fmt: skip
     net_out = run_tasks(
         _network_or_candidate,
         [("paper", t) for t in net_tasks] + [("candidate", t[3]) for t in cand_tasks],
@@ -320,13 +350,6 @@ def evaluate(
             out.info[name] = DatasetInfo(name, len(train), len(test), test.n_frames, n.cached, sec)
             out.tests[name], out.trains[name], out.networks[name] = test, train, n
     # ---- stage 3: shared fits (only those a chosen method uses)
-    wanted = [
-        f
-        for f in SHARED_FITS
-        if f in meths
-        or (f in PARTNERS and wants_cv)
-        or (f == "kalman-cv" and any(m.startswith("particle") for m in meths))
-    ]
     fit_keys = [(key, f) for key in keys for f in wanted]
     fit_out = run_tasks(
         _fit_task,
@@ -431,4 +454,68 @@ def evaluate(
             ignore_index=True,
         )
     out.seconds = time.perf_counter() - t0
+    if top:
+        frames = {}
+        for (s, name), (train, test) in sets.items():
+            if s == seed_list[0]:
+                frames[(name, "train")], frames[(name, "test")] = train.n_frames, test.n_frames
+        record(out.timings.to_dict("records"), quick=quick, jobs=jobs, wall=out.seconds,
+               cold=cold, frames=frames, body=body_names, lead_set=set_name)  # fmt: skip
+        log(f"took {out.seconds:.0f} s (estimated {format_minutes(guess)})")
     return out
+
+
+def _network_cached(task: tuple[Any, ...]) -> bool:
+    """Whether the paper's network of a network task is in the cache."""
+    from ..data import make_windows
+    from ..training import PAPER_CONFIG, TrainConfig, cache_path
+
+    name, train, epochs, seed, (N, M) = task
+    w = make_windows(train, N, M, smooth=False)
+    cfg = TrainConfig(seed=seed, epochs=epochs or PAPER_CONFIG.epochs, n_past=N,
+                      leads=lead_frames(M))  # fmt: skip
+    return cache_path(w.S, w.X, cfg, name=f"{name}-rls").is_file()
+
+
+def _planned(
+    keys: list[tuple[int, str]],
+    sets: dict[tuple[int, str], tuple[TrajectorySet, TrajectorySet]],
+    cold: dict[str, bool],
+    meths_of: dict[tuple[int, str], list[str]],
+    fits: list[str],
+    wants_cv: bool,
+    lead_set: str,
+) -> list[PlannedStage]:
+    """The stages of the one-joint data sets (per seed) that the run will make."""
+    out = []
+    for key in keys:
+        name = key[1]
+        train, test = sets[key]
+        c = cold[name]
+        stages = ["networks", *(f"fit {f}" for f in fits)]
+        if wants_cv:
+            stages += ["networks (selection)", "selection", "selection (online)"]
+        out += [PlannedStage(name, st, c, train.n_frames, lead_set) for st in stages]
+        out += [PlannedStage(name, m, c, test.n_frames, lead_set) for m in meths_of[key]]
+    return out
+
+
+def _book_stages(
+    names: Sequence[str], seeds: Sequence[int], cold: bool, meths: Sequence[str], lead_set: str
+) -> list[PlannedStage]:
+    """The stages of built-in sets that are loaded later in the run (the whole body, the
+    planning study), as the cost book knows them: each stage measured there that the
+    run will make (its networks and selections, fits, the methods asked for)."""
+    book = CostBook.load()
+    out = []
+    for name in names:
+        known = sorted({k[3] for k in book.rows if k[1] == lead_set and k[2] == name})
+        for st in known:
+            if st in CACHED_STAGES or st.startswith("fit ") or st in meths:
+                out += [PlannedStage(name, st, cold, 0, lead_set) for _ in seeds]
+    return out
+
+
+def _n(count: int, word: str) -> str:
+    """``1 network``, ``2 networks``."""
+    return f"{count} {word}" + ("" if count == 1 else "s")

@@ -1,0 +1,91 @@
+"""The time estimate: measured stage costs in a book, spread over the workers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from nnrls.evaluation.estimate import (
+    CostBook,
+    PlannedStage,
+    estimate_seconds,
+    format_minutes,
+    phase_of,
+    record,
+    wall_seconds,
+)
+
+
+def test_a_phase_takes_its_task_seconds_over_the_workers_or_its_longest_task() -> None:
+    # 10 tasks of 1 s on 2 workers: 5 s; one task of 8 s cannot be split
+    assert wall_seconds([("a", 10.0, 10, 1.0)], 2, 0.0) == pytest.approx(5.0)
+    assert wall_seconds([("a", 8.0, 1, 8.0)], 2, 0.0) == pytest.approx(8.0)
+    # phases add up, and so does the overhead
+    rows = [("a", 10.0, 10, 1.0), ("b", 4.0, 2, 3.0)]
+    assert wall_seconds(rows, 2, 7.0) == pytest.approx(5.0 + 3.0 + 7.0)
+    assert wall_seconds(rows, 1, 0.0) == pytest.approx(14.0)
+
+
+def test_stages_fall_in_their_phases() -> None:
+    body = ("cmu-body",)
+    assert phase_of("ti", "networks (selection)", body) == "sets networks"
+    assert phase_of("ti", "fit kalman-cv", body) == "sets fits"
+    assert phase_of("ti", "selection (online)", body) == "sets selection"
+    assert phase_of("ti", "mix-cv", body) == "sets methods"
+    assert phase_of("cmu-body", "simlpe networks", body) == "cmu-body simlpe networks"
+    assert phase_of("kinect", "planning mix-cv", body) == "planning sets methods"
+
+
+def test_a_recorded_run_is_estimated_from_its_own_costs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
+    timings = [
+        {"seed": 0, "dataset": "ti", "stage": "networks", "seconds": 6.0},
+        *({"seed": 0, "dataset": "ti", "stage": "networks (selection)", "seconds": 1.0}
+          for _ in range(8)),
+        {"seed": 0, "dataset": "ti", "stage": "selection", "seconds": 12.0},
+        {"seed": 0, "dataset": "ti", "stage": "mix-cv", "seconds": 3.0},
+        {"seed": 0, "dataset": "ti", "stage": "planning mix-cv", "seconds": 5.0},
+    ]  # fmt: skip
+    frames = {("ti", "train"): 1000, ("ti", "test"): 250}
+    # wall 40 s on 2 workers; the phases explain 27 s: the networks max(14 / 2, 6) = 7,
+    # the selection 12, the methods 3 and the planning methods 5
+    path = record(timings, quick=True, jobs=2, wall=40.0, cold={"ti": True}, frames=frames)
+    assert path == tmp_path / "costs.csv"
+    book = CostBook.load()
+    assert book.source == str(path)
+    assert book.overhead(True) == pytest.approx(13.0)
+    planned = [
+        PlannedStage("ti", "networks", True, 1000),
+        PlannedStage("ti", "networks (selection)", True, 1000),
+        PlannedStage("ti", "selection", True, 1000),
+        PlannedStage("ti", "mix-cv", True, 250),
+        PlannedStage("ti", "mix-cv", True, 0, "planning"),
+    ]
+    assert estimate_seconds(planned, quick=True, jobs=2) == pytest.approx(40.0)
+    # a data set never measured: the stages' rates per frame, times its frames
+    mine = [PlannedStage("mine", "selection", True, 3000)]
+    sec, tasks, longest = book.seconds(True, mine[0])
+    assert sec == pytest.approx(36.0) and longest == pytest.approx(36.0) and tasks == 1
+    # a method costs the same whether the networks were cached or not
+    assert book.seconds(True, PlannedStage("ti", "mix-cv", False, 250))[0] == 3.0
+    # a cached stage never measured warm costs what warm runs of other sets cost: none here
+    assert book.seconds(True, PlannedStage("ti", "selection", False, 1000))[0] == 0.0
+
+
+def test_the_shipped_book_is_used_before_anything_is_measured(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
+    book = CostBook.load()
+    assert book.source == "reference"
+    assert book.rows, "the package ships measured stage costs"
+    assert all(sec >= 0 for sec, *_ in book.rows.values())
+
+
+def test_minutes_read_as_a_person_says_them() -> None:
+    assert format_minutes(42.0) == "about 40 s"
+    assert format_minutes(400.0) == "about 7 min"
+    assert format_minutes(float("nan")) == "unknown"
