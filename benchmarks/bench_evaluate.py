@@ -11,6 +11,11 @@ Run ``python benchmarks/bench_evaluate.py [--jobs 2] [--cold] [--datasets ...]``
 * the peak memory of the process and its workers together (resident set sizes summed,
   sampled every 0.2 s; needs psutil, which dask brings).
 
+With ``--write-costs`` the run's stage costs (the cost book it records, see
+:mod:`nnrls.evaluation.estimate`) are merged into the book shipped with the package,
+``nnrls/evaluation/reference_costs.csv``: how that file is made (a cold and a warm run,
+quick and full, on a 2-core machine).
+
 With ``--workers 1 2`` it runs once per number of workers on a Dask cluster of that
 many single-threaded worker processes (``--scheduler local``, or ``--scheduler
 tcp://host:port`` of a cluster you started, whose workers are then counted) and prints
@@ -35,9 +40,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import nnrls.evaluation
 from nnrls.data import list_datasets
+from nnrls.data.directory import cache_dir
 from nnrls.evaluation import evaluate
 from nnrls.evaluation.body import BODY_DATASETS
+from nnrls.evaluation.estimate import merge_books
+
+#: The stage costs shipped with nnrls (the time estimate of a machine that has measured
+#: nothing yet).
+REFERENCE = Path(nnrls.evaluation.__file__).with_name("reference_costs.csv")
 
 
 class PeakMemory:
@@ -86,6 +98,7 @@ def run(
     cold: bool,
     scheduler: str | None = None,
     quick: bool = False,
+    write_costs: bool = False,
 ) -> dict[str, Any]:
     """One evaluation; its wall time, stage seconds and peak memory."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -104,6 +117,8 @@ def run(
                     log=lambda *_: None,
                 )
                 wall = time.perf_counter() - t0
+            if write_costs:  # this run's stage costs into the book shipped with nnrls
+                merge_books(REFERENCE, cache_dir() / "costs.csv")
         finally:
             if cold:
                 if saved is None:
@@ -133,6 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--datasets", nargs="+", default=None)
     parser.add_argument("--quick", action="store_true", help="evaluate --quick")
     parser.add_argument(
+        "--write-costs",
+        action="store_true",
+        help="merge the run's stage costs into nnrls/evaluation/reference_costs.csv",
+    )
+    parser.add_argument(
         "--workers", type=int, nargs="+", default=None, help="scaling: runs on 1, 2, ... workers"
     )
     parser.add_argument(
@@ -143,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     datasets = args.datasets or [*list_datasets(), *BODY_DATASETS]
     if args.workers:
         return scaling(datasets, args.workers, args.cold, args.scheduler, args.quick, args.out)
-    r = run(datasets, args.jobs, args.cold, quick=args.quick)
+    r = run(datasets, args.jobs, args.cold, quick=args.quick, write_costs=args.write_costs)
     cache = "cold (empty model cache)" if args.cold else "warm model cache"
     print(f"nnrls evaluate, --jobs {args.jobs}, {cache}: {r['wall_s']:.1f} s wall")
     if r["peak_memory_mb"] is not None:
