@@ -240,6 +240,7 @@ def save_figures(result: EvaluationResult, out: Path) -> list[Path]:
         paths += plot_convergence(result, name, out)
     paths += plot_calibration(result, out)
     paths += plot_body(result, out)
+    paths += plot_body(result.planning, out, lead_ms=500.0)
     for res, tag in ((result, "horizon"), (result.planning, "planning")):
         for (name, method), w in res.weights.items() if res is not None else []:
             paths += plot_weights(w, name, method, out, tag)
@@ -268,37 +269,67 @@ def plot_weights(
     return _save(fig, out, f"weights_{dataset}_{tag}")
 
 
-def plot_body(result: EvaluationResult, out: Path, method: str = "rls-paa-cv") -> list[Path]:
-    """A side view (z, y) of a ``cmu-body`` test frame: the skeleton at time k, every
-    joint's forecast of p(k+M) by `method` with the shadow of its 95 % ellipsoid (the 2-D
-    marginal at the 3-D level's radius) and the true p(k+M); right, the right hand's
-    joints close up."""
+#: The joints of each skeleton's close-up panel (the right forearm and hand).
+CLOSE_UP = {
+    "cmu-body": ("rradius", "rwrist", "rhand", "rfingers", "rthumb"),
+    "bandai-body": ("UpperArm_R", "LowerArm_R", "Hand_R"),
+}
+
+
+def plot_body(
+    result: EvaluationResult | None,
+    out: Path,
+    method: str | None = None,
+    lead_ms: float | None = None,
+) -> list[Path]:
+    """A whole-body test frame (``cmu-body`` or ``bandai-body``): the skeleton at time
+    k, every joint's forecast of p(k+h) by `method` (default ``simlpe-rls`` if it ran,
+    else ``rls-paa-cv``) with the shadow of its 95 % ellipsoid (the 2-D marginal at the
+    3-D level's radius) and the true p(k+h), at the lead time nearest `lead_ms` (default
+    the farthest); right, the right forearm and hand close up. Files
+    ``body_<dataset>`` (``body_<dataset>_<ms>ms`` with `lead_ms`)."""
     from matplotlib.patches import Ellipse
 
-    from .data.body import skeleton_bones
     from .gaussian import chi2_quantile
 
-    body = result.body
-    if body is None or body.test is None or method not in body.forecasts:
+    body = result.body if result is not None else None
+    if body is None or body.test is None:
         return []
-    res, trial = body.forecasts[method][0], body.test[0]
+    if method is None:
+        method = next((m for m in ("simlpe-rls", "rls-paa-cv") if m in body.forecasts), "")
+    if method not in body.forecasts or not body.forecasts[method]:
+        return []
+    # the first test trial long enough to have forecasts at these lead times
+    ok = [j for j, f in enumerate(body.forecasts[method]) if len(f.times)]
+    if not ok:
+        return []
+    res, trial = body.forecasts[method][ok[0]], body.test[ok[0]]
+    dataset = body.test.name
+    leads = np.asarray(res.leads)
+    fps = float(trial.fps)
+    b = int(np.argmin(np.abs(1000.0 * leads / fps - lead_ms))) if lead_ms else len(leads) - 1
+    h = int(leads[b])
     i = len(res.times) // 2
     k = int(res.times[i])
-    M = res.covs.shape[2]
     J = trial.n_joints
     now = trial.positions[k] * 100.0
-    mean = res.means[i].reshape(J, M, 3)[:, -1] * 100.0
-    true = res.targets[i].reshape(J, M, 3)[:, -1] * 100.0
-    cov = res.covs[i, :, -1] * 1e4
-    ax_h, ax_v = 2, 1  # horizontal: z, vertical: y (up)
+    mean = res.means[i].reshape(J, len(leads), 3)[:, b] * 100.0
+    true = res.targets[i].reshape(J, len(leads), 3)[:, b] * 100.0
+    cov = res.covs[i, :, b] * 1e4
+    names = list(trial.joints)
+    # the horizontal axis: x or z, whichever the body spreads over more (y is up)
+    ax_h = 0 if np.ptp(now[:, 0]) >= np.ptp(now[:, 2]) else 2
+    ax_v = 1
     r = float(np.sqrt(chi2_quantile(0.95, 3)))
-    names = trial.joints
+    # bones between joints that move (a root fixed at the origin is left out)
+    still = np.all(trial.positions == 0.0, axis=(0, 2))
+    bones = [(a, c) for a, c in body_bones(trial) if not (still[a] or still[c])]
     fig, axes = _plt().subplots(1, 2, figsize=(11, 6))
-    hand = [names.index(n) for n in ("rradius", "rwrist", "rhand", "rfingers", "rthumb")]
-    for ax, idx in zip(axes, (range(J), hand), strict=True):
-        for a, b in skeleton_bones():
-            ia, ib = names.index(a), names.index(b)
+    hand = [names.index(n) for n in CLOSE_UP.get(dataset, ()) if n in names]
+    for ax, idx in zip(axes, (list(range(J)), hand), strict=True):
+        for ia, ib in bones:
             ax.plot(now[[ia, ib], ax_h], now[[ia, ib], ax_v], "-", color="0.6", lw=1.5)
+            ax.plot(true[[ia, ib], ax_h], true[[ia, ib], ax_v], ":", color="tab:red", lw=0.8)
         for n, j in enumerate(idx):
             C = cov[j][np.ix_([ax_h, ax_v], [ax_h, ax_v])]
             w, V = np.linalg.eigh(C)
@@ -307,27 +338,57 @@ def plot_body(result: EvaluationResult, out: Path, method: str = "rls-paa-cv") -
                                  2 * r * np.sqrt(w[0]), angle=ang, fill=False,
                                  color="tab:green", lw=1,
                                  label="95% ellipsoid (shadow)" if n == 0 else None))  # fmt: skip
-        sel = list(idx)
-        ax.plot(now[sel, ax_h], now[sel, ax_v], "o", color="k", ms=3, label=f"p(k), k={k}")
-        ax.plot(mean[sel, ax_h], mean[sel, ax_v], "o", color="tab:green", ms=3, mfc="none",
-                label=f"forecast of p(k+{M})")  # fmt: skip
-        ax.plot(true[sel, ax_h], true[sel, ax_v], "x", color="tab:red", ms=4,
-                label=f"true p(k+{M})")  # fmt: skip
-        if len(sel) < J:  # the close-up: the hand's points and a margin
-            pts = np.concatenate([now[sel], mean[sel], true[sel]])
-            lo, hi = pts.min(axis=0) - 3.0, pts.max(axis=0) + 3.0
+        ax.plot(now[idx, ax_h], now[idx, ax_v], "o", color="k", ms=3, label=f"p(k), k={k}")
+        ax.plot(mean[idx, ax_h], mean[idx, ax_v], "o", color="tab:green", ms=3, mfc="none",
+                label=f"forecast of p(k+{h})")  # fmt: skip
+        ax.plot(true[idx, ax_h], true[idx, ax_v], "x", color="tab:red", ms=4,
+                label=f"true p(k+{h})")  # fmt: skip
+        if idx and len(idx) < J:  # the close-up: the hand's points and a margin
+            pts = np.concatenate([now[idx], mean[idx], true[idx]])
+            lo, hi = np.nanmin(pts, axis=0) - 3.0, np.nanmax(pts, axis=0) + 3.0
             ax.set_xlim(lo[ax_h], hi[ax_h])
             ax.set_ylim(lo[ax_v], hi[ax_v])
             ax.set_aspect("equal", adjustable="box")
         else:
             ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("z (cm)")
+        ax.set_xlabel(f"{'xyz'[ax_h]} (cm)")
         ax.set_ylabel("y, up (cm)")
-    axes[0].set_title("all 31 joints")
+    axes[0].set_title(f"all {J} joints")
     axes[1].set_title("right forearm and hand, close up")
     axes[1].legend(loc="best", fontsize=8)
+    ms = 1000.0 * h / fps
     fig.suptitle(
-        f"cmu-body, trial {trial.trial_id} ({trial.label_name}): {method}, "
-        f"forecasts {M} frames ({1000 * M / trial.fps:.0f} ms) ahead"
+        f"{dataset}, trial {trial.trial_id} ({trial.label_name}): {method}, "
+        f"forecasts {h} frames ({ms:.0f} ms) ahead"
     )
-    return _save(fig, out, "body_cmu-body")
+    return _save(fig, out, f"body_{dataset}" + (f"_{lead_ms:g}ms" if lead_ms else ""))
+
+
+def body_bones(trial: Any) -> list[tuple[int, int]]:
+    """(parent, child) joint index pairs of a whole-body trial's skeleton: the CMU
+    skeleton's, or the hierarchy of the trial's BVH file (joints it does not hold, such
+    as end sites, are skipped up to the nearest kept ancestor)."""
+    names = list(trial.joints)
+    if "lhumerus" in names:  # the CMU skeleton
+        from .data.body import skeleton_bones
+
+        return [(names.index(a), names.index(b)) for a, b in skeleton_bones()
+                if a in names and b in names]  # fmt: skip
+    from .data.directory import find_file
+    from .data.readers import _parse_bvh
+
+    try:
+        path = find_file(trial.source)
+        joints, _, _ = _parse_bvh(path.read_text(errors="replace"), path)
+    except (OSError, ValueError, KeyError):  # not a registered BVH file: no bones drawn
+        return []
+    out = []
+    for j in joints:
+        if j["name"] not in names:
+            continue
+        par = j["parent"]
+        while par >= 0 and joints[par]["name"] not in names:
+            par = joints[par]["parent"]
+        if par >= 0:
+            out.append((names.index(joints[par]["name"]), names.index(j["name"])))
+    return out
