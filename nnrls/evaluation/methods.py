@@ -37,6 +37,7 @@ from ..training import PAPER_CONFIG, TrainConfig, train_cached
 from .online_selection import LAYERS, online_predictor
 from .selection import (
     ACI_STEP,
+    WARM_FRAMES,
     Selection,
     build_aggregate,
     selected_network_predictor,
@@ -173,7 +174,8 @@ class Setting:
         """The aggregation of :meth:`experts` with the setting the folds chose (rule and
         reset; :func:`~nnrls.evaluation.selection.build_aggregate`: with kept weights,
         warmed up on training trials). The regret report covers the test trials only."""
-        return build_aggregate(self.experts, self.train, self.selected().aggregation)
+        warm = WARM_FRAMES // 3 if self.quick else WARM_FRAMES
+        return build_aggregate(self.experts, self.train, self.selected().aggregation, warm)
 
     def online(self, kind: str, adapt: int | str) -> Predictor:
         """The MEKF, SGD or Adam row on the paper's network, with the selected setting."""

@@ -103,6 +103,8 @@ AGGREGATIONS: tuple[tuple[str, str], ...] = (
 AGG_FRAMES = 3000
 #: Training frames the aggregation is warmed up on when its weights are kept.
 WARM_FRAMES = 3000
+#: Held-out frames per fold every setting is scored on in a quick run (a check).
+QUICK_FRAMES = 1000
 #: Step size gamma of the online (conformal) calibration of the recommended methods.
 ACI_STEP = 0.02
 #: The name older code imported.
@@ -229,6 +231,13 @@ def selected_network_predictor(
 
 def _subset(ts: TrajectorySet, idx: Sequence[int]) -> TrajectorySet:
     return TrajectorySet([ts[i] for i in idx], ts.name)
+
+
+def _held(train: TrajectorySet, idx: Sequence[int], quick: bool) -> TrajectorySet:
+    """A fold's held-out trials (in a quick run, whole trials up to :data:`QUICK_FRAMES`
+    frames, evenly spaced)."""
+    held = _subset(train, idx)
+    return spread_trials(held, QUICK_FRAMES) if quick else held
 
 
 def _run(pred: Predictor, trials: TrajectorySet) -> list[TrialResult]:
@@ -381,7 +390,7 @@ def _cache_key(
         "partners": PARTNERS,
         "online": ONLINE_STEP,
         "layers": [ONLINE_GRID, QUICK_ONLINE_GRID, MAX_FRAMES, GUARD],
-        "aggregations": [AGGREGATIONS, AGG_FRAMES, WARM_FRAMES],
+        "aggregations": [AGGREGATIONS, AGG_FRAMES, WARM_FRAMES, QUICK_FRAMES],
         "code": code_hash(*TRAINING_CODE, *SELECTION_CODE),
         "v": __version__,
     }
@@ -458,7 +467,7 @@ def select(
     scores: dict[tuple[str, Adaptation], list[float]] = {}
     for cand in CANDIDATES:
         for f, (fit_idx, held_idx) in enumerate(folds):
-            fit, held = _subset(train, fit_idx), _subset(train, held_idx)
+            fit, held = _subset(train, fit_idx), _held(train, held_idx, quick)
             net = fold_nets[(cand, f)]
             for a in grid:
                 pred = selected_network_predictor(net, a, fit, backend=backend, msee="off")
@@ -478,7 +487,7 @@ def select(
 
     rls_runs: list[TrialResult] = []
     for f, (_, held_idx) in enumerate(folds):
-        rls_runs += _run(fresh(f), _subset(train, held_idx))
+        rls_runs += _run(fresh(f), _held(train, held_idx, quick))
     M = kalman[PARTNERS[0]].n_leads
     scales = calibration_scales(rls_runs, M)
     for h, s in enumerate(scales):
