@@ -128,6 +128,8 @@ class AggregatePredictor(Predictor):
 
     name = "aggregate"
     imputes = False  # the experts widen their own forecasts across gaps
+    _growing = ("_hist", "_seen", "_history")
+    _forecast_state = ("_cur", "_mu", "_awake", "_agg", "_stamp", "_issued")
 
     def __init__(
         self,
@@ -286,12 +288,12 @@ class AggregatePredictor(Predictor):
         self._issued = -1
         self._history = []
 
-    def observe(self, position: Any) -> None:
-        """Observe p(k) (None or NaN: missing) in the aggregate and in every expert."""
+    def _push(self, p: FloatArray | None) -> None:
+        """p(k) (validated; None: missing) to every expert, then to the aggregate."""
         for e in self.experts:
             e.causal = self.causal
-            e.observe(position)
-        super().observe(position)
+            e.observe(p)
+        super()._push(p)
 
     def _observed(self) -> None:
         k = self.k

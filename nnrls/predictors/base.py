@@ -47,6 +47,7 @@ from .._validation import (
 from ..data.windows import Leads, input_vector, lead_frames, make_windows
 from ..features import FeatureMap
 from ..filters.errors import FilterDivergenceError
+from .guard import Snapshot, guarded, is_guarded
 
 __all__ = [
     "PROTOCOLS",
@@ -158,6 +159,21 @@ class Predictor(ABC):
     labels: dict[int, str] | None = None
     #: The label an unseen one runs as (the label of most training trials).
     fallback_label: int | None = None
+    #: The lists a step only appends to (a refused step truncates them back).
+    _growing: tuple[str, ...] = ("_hist", "_seen")
+    #: The attributes :meth:`_forecast` changes (a composite's caches of the forecast
+    #: made now): a refused forecast restores them.
+    _forecast_state: tuple[str, ...] = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Every state-changing method a subclass defines runs under the guard of
+        :mod:`nnrls.predictors.guard`: a call that raises leaves the predictor, and
+        everything it owns, exactly as it was."""
+        super().__init_subclass__(**kwargs)
+        for name, full in _GUARDED.items():
+            method = cls.__dict__.get(name)
+            if callable(method) and not getattr(method, "__guarded__", False):
+                setattr(cls, name, guarded(full=full)(method))
 
     def __init__(self, n_past: int = 3, horizon: Leads = 3) -> None:
         self.n_past = check_int("n_past", n_past)
@@ -212,6 +228,7 @@ class Predictor(ABC):
     @abstractmethod
     def _forecast(self) -> tuple[FloatArray, FloatArray]: ...
 
+    @guarded(full=True)
     def fit(self, train: Any) -> Predictor:
         """Fit noise levels or other settings on training trajectories (default: none)."""
         return self
@@ -259,14 +276,28 @@ class Predictor(ABC):
         predictor's label table, :meth:`set_labels`)."""
         from .labels import resolve_label
 
-        self._label = resolve_label(self, label)
+        resolved = resolve_label(self, label)  # a bad label is refused before any change
+        self._restart(resolved)
+
+    @guarded(full=True)
+    def _restart(self, label: int) -> None:
+        self._label = label
         self._hist = []
         self._seen = []
         self._start()
 
     def observe(self, position: Any) -> None:
         """Observe the newest position p(k), shape (3,); None or a NaN row is a missing frame."""
-        p = _position(position)
+        self._guarded_observe(_position(position))  # validated first: a bad one changes nothing
+
+    @guarded()
+    def _guarded_observe(self, p: FloatArray | None) -> None:
+        """Observe a validated position (None: missing) under the guard."""
+        self._push(p)
+
+    def _push(self, p: FloatArray | None) -> None:
+        """Append the position (or a stand-in) and react (composites step their parts
+        first)."""
         if p is None:
             self._hist.append(self._stand_in())
             self._seen.append(False)
@@ -298,6 +329,18 @@ class Predictor(ABC):
                 f"forecast needs at least {self.min_history or self.n_past} observed "
                 f"positions, got {sum(self._seen)}"
             )
+        if not self._forecast_state or is_guarded(self):
+            return self._issue()
+        d = self.__dict__
+        saved = Snapshot({n: d[n] for n in self._forecast_state if n in d})
+        try:
+            return self._issue()
+        except BaseException:
+            d.update(saved.value())
+            raise
+
+    def _issue(self) -> tuple[FloatArray, FloatArray]:
+        """The forecast, widened across a gap, calibrated, checked finite."""
         mean, cov = self._forecast()
         if self.imputes:
             g = self._widening()
@@ -330,13 +373,18 @@ class Predictor(ABC):
         ta = as_finite_array("target", target, (3 * self.n_leads,))
         check_magnitude("past", pa)
         check_magnitude("target", ta)
-        self._adapt(pa, ta)
+        self._guarded_adapt(pa, ta)
+
+    @guarded()
+    def _guarded_adapt(self, past: FloatArray, target: FloatArray) -> None:
+        self._adapt(past, target)
 
     def window(self, past: FloatArray | None = None) -> FloatArray:
         """The input :math:`s_k = [p(k-N+1), ..., p(k), a, 1]` of the current time."""
         pos = np.asarray(self._hist[-self.n_past :]) if past is None else past
         return input_vector(pos.ravel(), self._label)
 
+    @guarded(full=True)
     def run_trial(
         self, positions: Any, label: int | str, protocol: Protocol = "causal"
     ) -> TrialResult:
@@ -405,6 +453,19 @@ class Predictor(ABC):
             else (f"leads={self.leads}")
         )
         return f"{cls}(name={self.name!r}, n_past={self.n_past}, {lead})"
+
+
+#: The methods a subclass may define that change state, and whether their guard copies
+#: the growing lists (a call that replaces them) or saves them by length.
+_GUARDED: dict[str, bool] = {
+    "observe": False,
+    "adapt": False,
+    "fit": True,
+    "run_trial": True,
+    "start": True,
+    "calibrate": False,
+    "set_labels": False,
+}
 
 
 def _position(value: Any) -> FloatArray | None:

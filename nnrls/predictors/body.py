@@ -49,11 +49,19 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, as_covariance, check_int, check_range, reject_complex
+from .._validation import (
+    FloatArray,
+    as_covariance,
+    check_int,
+    check_magnitude,
+    check_range,
+    reject_complex,
+)
 from ..data.windows import Leads, lead_frames, smooth_positions
 from ..features import FeatureMap
 from ..filters import RLSPAABank
 from .base import residual_covariance
+from .guard import guarded
 
 __all__ = [
     "BodyForecast",
@@ -145,6 +153,15 @@ class BodyPredictor(ABC):
     #: filter predicts through gaps itself)
     imputes = True
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """:meth:`run_trial` and :meth:`fit` of every subclass run under the guard of
+        :mod:`nnrls.predictors.guard`: a call that raises changes nothing."""
+        super().__init_subclass__(**kwargs)
+        for name in ("run_trial", "fit"):
+            method = cls.__dict__.get(name)
+            if callable(method) and not getattr(method, "__guarded__", False):
+                setattr(cls, name, guarded(full=True)(method))
+
     def __init__(self, *, n_past: int = 3, horizon: Leads = 3) -> None:
         self.n_past = check_int("n_past", n_past)
         #: the lead times in frames (1..M for a horizon M)
@@ -157,6 +174,7 @@ class BodyPredictor(ABC):
         """Number of lead times L."""
         return len(self.leads)
 
+    @guarded(full=True)
     def fit(self, train: Any) -> BodyPredictor:
         """Fit on training trials (:class:`~nnrls.data.body.BodySet`); default: nothing."""
         return self
@@ -171,8 +189,12 @@ class BodyPredictor(ABC):
     def _forecast(self, k: int, P: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Means (J, 3L) and per-lead covariances (J, L, 3, 3) at frame k."""
 
+    @guarded(full=True)
     def run_trial(self, positions: Any, label: int = 0) -> BodyForecast:
-        """Every frame of a trial in order (causal protocol); positions (T, J, 3)."""
+        """Every frame of a trial in order (causal protocol); positions (T, J, 3).
+
+        A call that raises (a bad argument, a filter that diverges) leaves the predictor
+        exactly as it was."""
         reject_complex("positions", positions)
         try:
             P = np.asarray(positions, dtype=float)
@@ -182,6 +204,7 @@ class BodyPredictor(ABC):
             raise ValueError(f"positions must have shape (T, J, 3), got {P.shape}")
         if np.isinf(P).any():
             raise ValueError("positions must not be infinite (a missing frame is NaN)")
+        check_magnitude("positions", P, allow_nan=True)
         if isinstance(label, bool) or not isinstance(label, int | np.integer):
             raise TypeError(f"label must be an integer, got {label!r}")
         T, J, _ = P.shape

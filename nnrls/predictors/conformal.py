@@ -221,6 +221,7 @@ class ConformalPredictor(Predictor):
     """
 
     imputes = False  # the base widens its own forecasts across gaps
+    _forecast_state = ("_raw", "_mu", "_blocks", "_scale", "_stamp", "_issued")
 
     def __init__(
         self,
@@ -298,11 +299,11 @@ class ConformalPredictor(Predictor):
         self._raw = None
         self._issued = -1
 
-    def observe(self, position: Any) -> None:
-        """Observe p(k) (None or NaN: missing) in the wrapper and in the base."""
+    def _push(self, p: FloatArray | None) -> None:
+        """p(k) (validated; None: missing) to the base, then to the wrapper."""
         self.base.causal = self.causal
-        self.base.observe(position)
-        super().observe(position)
+        self.base.observe(p)
+        super()._push(p)
 
     def _observed(self) -> None:
         k = self.k

@@ -39,7 +39,7 @@ import numpy as np
 
 from .._validation import FloatArray, check_range
 from ..gaussian import chi2_quantile, log_pdf_batch
-from .base import Predictor, _position
+from .base import Predictor
 
 __all__ = ["MixturePredictor"]
 
@@ -69,6 +69,7 @@ class MixturePredictor(Predictor):
 
     name = "mixture"
     imputes = False  # the components widen their own forecasts across gaps
+    _forecast_state = ("_raw",)
 
     def __init__(
         self,
@@ -128,13 +129,12 @@ class MixturePredictor(Predictor):
         self._own = {}
         self._raw = None
 
-    def observe(self, position: Any) -> None:
-        """Observe p(k) (None or NaN: missing) in the mixture and in every component."""
-        _position(position)  # a bad position is refused before any component sees it
+    def _push(self, p: FloatArray | None) -> None:
+        """p(k) (validated; None: missing) to every component, then to the mixture."""
         for c in self.components:
             c.causal = self.causal
-            c.observe(position)
-        super().observe(position)
+            c.observe(p)
+        super()._push(p)
 
     def _observed(self) -> None:
         k = self.k
