@@ -98,7 +98,7 @@ def cases(check: Any, net: Any, train: Any) -> list[Any]:
         "complex h": (lambda f: f.step(z, h * 1j), ("h",)),
         "string z": (lambda f: f.step("z", h), ("z",)),
         "forecast h with NaN": (lambda f: f.predict_measurement(np.full(4, np.nan)), ("h",)),
-        "a huge finite z (1e200)": (lambda f: f.step(np.full(2, 1e200), h), ("health check",)),
+        "a huge finite z (1e200)": (lambda f: f.step(np.full(2, 1e200), h), ("z",)),
         "a forecast that overflows": (
             lambda f: f.predict_measurement(np.full(4, 1e200)),
             ("h",),

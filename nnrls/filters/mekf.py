@@ -73,10 +73,13 @@ from typing import Any
 import numpy as np
 
 from .._validation import (
+    MAX_MAGNITUDE,
     FloatArray,
     as_covariance,
     as_finite_array,
+    as_finite_vector,
     check_int,
+    check_magnitude,
     check_range,
     reject_complex,
 )
@@ -195,6 +198,8 @@ class MEKFFilter:
             finite = np.isfinite(W).all() and np.isfinite(b).all()
             if W.ndim != 2 or b.shape != (W.shape[1],) or not finite:
                 raise ValueError(f"layers[{i}] must be a finite (W (in, out), b (out,)) pair")
+            check_magnitude(f"layers[{i}]", W)
+            check_magnitude(f"layers[{i}]", b)
             if mats and mats[-1].shape[0] != W.shape[0]:
                 raise ValueError(f"layers[{i}]: W {W.shape} does not follow the layer before")
             mats.append(np.column_stack([W.T, b]))
@@ -224,18 +229,22 @@ class MEKFFilter:
             multi_epoch = (t0, t1)
         if output_matrix is not None:
             scale = as_finite_array("output_matrix", output_matrix, (m, m))
+            check_magnitude("output_matrix", scale)
         elif output_scale is not None:
             scale = np.diag(as_finite_array("output_scale", output_scale, (m,)))
+            check_magnitude("output_scale", scale)
         else:
             scale = np.eye(m)
+        R_matrix = as_covariance("R", R, m, definite=True)
+        check_magnitude("R", R_matrix)
         shapes = tuple((A.shape[0], A.shape[1]) for A in mats[-n:])
         self.consts = MEKFConstants(
             tuple(mats[:-n]), shapes, activation, scale, _groups(shapes, blocks),
-            check_range("P0", P0, 0.0, np.inf, low_open=True, high_open=True),
+            check_range("P0", P0, 0.0, MAX_MAGNITUDE, low_open=True),
             check_range("lam", lam, 0.0, 1.0, low_open=True),
-            as_covariance("R", R, m, definite=True),
-            check_range("Q", Q, 0.0, np.inf, high_open=True),
-            check_range("lr", lr, 0.0, np.inf, low_open=True, high_open=True),
+            R_matrix,
+            check_range("Q", Q, 0.0, MAX_MAGNITUDE),
+            check_range("lr", lr, 0.0, MAX_MAGNITUDE, low_open=True),
             check_range("mu_v", mu_v, 0.0, 1.0, high_open=True),
             check_range("mu_p", mu_p, 0.0, 1.0, high_open=True),
             check_int("k_p", k_p), multi_epoch, anti_windup == "regularized",
@@ -291,7 +300,13 @@ class MEKFFilter:
 
     # ------------------------------------------------------------------ filter API
     def _h(self, h: Any) -> FloatArray:
-        return as_finite_array("h", h, (self.n_inputs,))
+        """The input h, checked: shape (n_inputs,), finite, of magnitude at most
+        :data:`~nnrls._validation.MAX_MAGNITUDE`."""
+        return as_finite_vector("h", h, self.n_inputs, copy=False)
+
+    def _z(self, z: Any) -> FloatArray | None:
+        """The measurement z (None: none), checked as :meth:`_h`."""
+        return None if z is None else as_finite_vector("z", z, self.n_outputs, copy=False)
 
     def predict(self) -> None:
         """The time update: the parameters are constant (Q enters with the update), so
@@ -299,9 +314,13 @@ class MEKFFilter:
         self.x_prior = self.state.x
 
     def update(self, z: Any, h: Any) -> None:
-        """Adapt to the measurement z (m,) of the output at the input h; z None: none."""
+        """Adapt to the measurement z (m,) of the output at the input h; z None: none.
+
+        z and h are checked first (shape, finite, magnitude at most
+        :data:`~nnrls._validation.MAX_MAGNITUDE`): a bad one raises ValueError or
+        TypeError naming it, and the filter is unchanged."""
         H = self._h(h)
-        Z = None if z is None else as_finite_array("z", z, (self.n_outputs,))
+        Z = self._z(z)
         try:
             with np.errstate(over="ignore", invalid="ignore"):
                 new, y, S, _ = mekf_step(self.consts, self.state, Z, H)
@@ -328,7 +347,7 @@ class MEKFFilter:
         """:meth:`predict`, then :meth:`update` (the inputs checked first, so that a bad
         one changes nothing)."""
         H = self._h(h)
-        Z = None if z is None else as_finite_array("z", z, (self.n_outputs,))
+        Z = self._z(z)
         prior = self.x_prior
         self.predict()
         try:
@@ -349,15 +368,25 @@ class MEKFFilter:
     def batch_filter(self, zs: Any, hs: Any) -> MEKFBatchResult:
         """Step through measurements zs (T, m) at inputs hs (T, n_in) (NaN rows of zs:
         missing); the state ends as after T steps."""
-        T = np.asarray(hs).shape[0] if np.ndim(hs) == 2 else -1
+        T = np.shape(hs)[0] if np.ndim(hs) == 2 else -1
         Hs = as_finite_array("hs", hs, (T, self.n_inputs))
+        check_magnitude("hs", Hs)
         reject_complex("zs", zs)
-        Z = np.asarray(zs, dtype=float)
-        if np.isinf(Z).any():
-            raise ValueError("zs must not be infinite (a missing measurement is a NaN row)")
+        try:
+            Z = np.array(zs, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(
+                f"zs must be a numeric array of shape ({T}, {self.n_outputs}), "
+                f"got {type(zs).__name__}"
+            ) from exc
         if Z.shape != (T, self.n_outputs):
             raise ValueError(f"zs must have shape ({T}, {self.n_outputs}), got {Z.shape}")
-        saved = self.state
+        if np.isinf(Z).any():
+            raise ValueError("zs must not be infinite (a missing measurement is a NaN row)")
+        check_magnitude("zs", Z, allow_nan=True)
+        # every attribute a step sets is replaced, never changed in place: a shallow copy
+        # restores the filter exactly (state, y, S, x_prior, x_post, n_resets)
+        saved = dict(self.__dict__)
         xs = np.empty((T, self.x0.size))
         fc = np.empty((T, self.n_outputs))
         inn = np.full((T, self.n_outputs), np.nan)
@@ -371,8 +400,9 @@ class MEKFFilter:
                     inn[t] = self.y
                 passes[t] = self.state.k - k0
                 xs[t] = self.state.x
-        except Exception:
-            self.state = saved
+        except BaseException:
+            self.__dict__.clear()
+            self.__dict__.update(saved)
             raise
         return MEKFBatchResult(xs, fc, inn, passes)
 
