@@ -19,8 +19,10 @@ name without suffix, is the label (``"^([a-z]+)_"`` for ``walk_01.bvh``); withou
 file gets label 1. A model's label table (`label_names`) gives the names their numbers.
 
 :func:`split_segments` cuts long recordings into segments of a stated length, so that a
-single recording can be fitted (the folds then hold segments of one take, which makes the
-selection optimistic).
+single recording can be fitted. The segments of one take share its group, so the folds
+of :func:`~nnrls.evaluation.selection.fold_indices` never split a take between fitting
+and held-out trials; only a single take (one group) is split into folds of segments,
+which makes its selection optimistic.
 
 Examples
 --------
@@ -237,7 +239,9 @@ def _joints(f: Path) -> str:
 def split_segments(ts: TrajectorySet, seconds: float, *, need: int) -> TrajectorySet:
     """Each trajectory of `ts` cut into consecutive segments of `seconds` (trial ids
     ``name#1``, ``name#2``, ...); a remainder of at least `need` frames is kept as a
-    shorter last segment.
+    shorter last segment. The segments of one take share its group
+    (``meta["group"]``, :func:`~nnrls.data.trial_group`), so that grouped
+    cross-validation keeps them on one side of every fold.
 
     Raises
     ------
@@ -246,8 +250,13 @@ def split_segments(ts: TrajectorySet, seconds: float, *, need: int) -> Trajector
         length that works).
     """
     check_range("seconds", seconds, 0.0, np.inf, low_open=True, high_open=True)
+    from . import trial_group
+
     out = []
     for tr in ts:
+        # the segments of one take are one unit of generalization: grouped selection
+        # (fold_indices) never puts segments of one take on both sides of a fold
+        meta = {**tr.meta, "group": trial_group(tr)}
         rate = tr.fps or 30.0
         n = round(seconds * rate)
         if n < need:
@@ -262,5 +271,5 @@ def split_segments(ts: TrajectorySet, seconds: float, *, need: int) -> Trajector
             if len(piece) < need:
                 continue
             out.append(dataclasses.replace(tr, positions=piece, trial_id=f"{tr.trial_id}#{i + 1}",
-                                           timestamps=None))  # fmt: skip
+                                           timestamps=None, meta=dict(meta)))  # fmt: skip
     return TrajectorySet(out, ts.name)
