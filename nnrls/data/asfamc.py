@@ -22,11 +22,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, overload
+from typing import Any, Literal, overload
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import MAX_MAGNITUDE, FloatArray
 
 __all__ = ["Bone", "Skeleton", "forward_kinematics", "read_amc", "read_asf"]
 
@@ -108,8 +108,26 @@ def _euler_batch(angles_deg: FloatArray, order: str) -> FloatArray:
     return R
 
 
+def _field(path: Any, number: int, name: str, tokens: list[str], n: int) -> list[float]:
+    """`n` finite numbers of sane size from `tokens`, or a ValueError naming the file, the
+    line and the field."""
+    at = f"{path}, line {number}, field {name}"
+    if len(tokens) < n:
+        raise ValueError(f"{at}: {n} number{'s' if n > 1 else ''} needed, got {len(tokens)}")
+    try:
+        vals = [float(v) for v in tokens[:n]]
+    except ValueError:
+        bad = next(v for v in tokens[:n] if not _is_number(v))
+        raise ValueError(f"{at}: {bad!r} is not a number") from None
+    if not all(abs(v) <= MAX_MAGNITUDE for v in vals):
+        raise ValueError(
+            f"{at}: must be finite with magnitude at most {MAX_MAGNITUDE:g}, got {tokens[:n]}"
+        )
+    return vals
+
+
 def read_asf(path: str | Path) -> Skeleton:
-    """Parse an ASF file."""
+    """Parse an ASF file; errors name the file, the line and the field."""
     lines = Path(path).read_text(errors="replace").splitlines()
     name = ""
     length_scale = 1.0
@@ -132,7 +150,12 @@ def read_asf(path: str | Path) -> Skeleton:
                 continue
             tok = line.split()
             if section == "units" and tok[0] == "length":
-                length_scale = float(tok[1])
+                length_scale = _field(path, number, "length", tok[1:], 1)[0]
+                if length_scale <= 0:
+                    raise ValueError(
+                        f"{path}, line {number}, field length: must be positive, got "
+                        f"{length_scale:g}"
+                    )
             elif section == "root":
                 if tok[0] == "order":
                     root_order = tuple(t.upper() for t in tok[1:])
@@ -142,6 +165,11 @@ def read_asf(path: str | Path) -> Skeleton:
                 if tok[0] == "begin":
                     cur = {"dof": ()}
                 elif tok[0] == "end":
+                    lacking = [k for k in ("name", "direction", "length") if k not in cur]
+                    if lacking:
+                        raise ValueError(
+                            f"{path}, line {number}: the bone ends without {', '.join(lacking)}"
+                        )
                     axis = np.asarray(cur.get("axis", np.zeros(3)), dtype=float)
                     bone = Bone(
                         name=str(cur["name"]),
@@ -156,11 +184,11 @@ def read_asf(path: str | Path) -> Skeleton:
                 elif tok[0] == "name":
                     cur["name"] = tok[1]
                 elif tok[0] == "direction":
-                    cur["direction"] = [float(v) for v in tok[1:4]]
+                    cur["direction"] = _field(path, number, "direction", tok[1:], 3)
                 elif tok[0] == "length":
-                    cur["length"] = float(tok[1])
+                    cur["length"] = _field(path, number, "length", tok[1:], 1)[0]
                 elif tok[0] == "axis":
-                    cur["axis"] = [float(v) for v in tok[1:4]]
+                    cur["axis"] = _field(path, number, "axis", tok[1:4], 3)
                     cur["axis_order"] = tok[4].upper() if len(tok) > 4 else "XYZ"
                 elif tok[0] == "dof":
                     cur["dof"] = tuple(t.lower() for t in tok[1:])
@@ -170,7 +198,13 @@ def read_asf(path: str | Path) -> Skeleton:
                 parent, *children = tok
                 for child in children:
                     if child not in bones:
-                        raise ValueError(f"{path}: hierarchy names unknown bone {child!r}")
+                        raise ValueError(
+                            f"{path}, line {number}: the hierarchy names unknown bone {child!r}"
+                        )
+                    if parent != "root" and parent not in bones:
+                        raise ValueError(
+                            f"{path}, line {number}: the hierarchy names unknown bone {parent!r}"
+                        )
                     bones[child].parent = parent
                     if parent != "root":
                         bones[parent].children.append(child)
@@ -190,10 +224,22 @@ def read_asf(path: str | Path) -> Skeleton:
 
 
 def read_amc(path: str | Path) -> list[dict[str, FloatArray]]:
-    """Parse an AMC file into one ``{bone: values}`` dict per frame."""
+    """Parse an AMC file into one ``{bone: values}`` dict per frame.
+
+    Errors name the file, the line and the bone (the field) of a value that is not a
+    finite number of magnitude at most :data:`~nnrls._validation.MAX_MAGNITUDE`.
+    """
+    return read_amc_lines(path)[0]
+
+
+def read_amc_lines(
+    path: str | Path,
+) -> tuple[list[dict[str, FloatArray]], list[dict[str, int]]]:
+    """:func:`read_amc`, with the line number of every ``{bone: values}`` entry."""
     frames: list[dict[str, FloatArray]] = []
+    where: list[dict[str, int]] = []
     cur: dict[str, FloatArray] | None = None
-    for raw in Path(path).read_text(errors="replace").splitlines():
+    for number, raw in enumerate(Path(path).read_text(errors="replace").splitlines(), 1):
         line = raw.strip()
         if not line or line.startswith("#") or line.startswith(":"):
             continue
@@ -201,14 +247,58 @@ def read_amc(path: str | Path) -> list[dict[str, FloatArray]]:
         if len(tok) == 1 and tok[0].isdigit():
             cur = {}
             frames.append(cur)
+            where.append({})
             continue
+        at = f"{path}, line {number}"
         if cur is None:
-            raise ValueError(f"{path}: values before the first frame number: {line!r}")
+            raise ValueError(f"{at}: values before the first frame number: {line!r}")
+        if tok[0] in cur:
+            raise ValueError(f"{at}, bone {tok[0]!r}: a second line for it in frame {len(frames)}")
         try:
-            cur[tok[0]] = np.array([float(v) for v in tok[1:]])
-        except ValueError as exc:
-            raise ValueError(f"{path}, frame {len(frames)}: cannot read {line!r} ({exc})") from exc
-    return frames
+            values = np.array([float(v) for v in tok[1:]])
+        except ValueError:
+            bad = next(v for v in tok[1:] if not _is_number(v))
+            raise ValueError(f"{at}, bone {tok[0]!r}: {bad!r} is not a number") from None
+        if not (np.abs(values) <= MAX_MAGNITUDE).all():
+            raise ValueError(
+                f"{at}, bone {tok[0]!r}: values must be finite numbers of magnitude at most "
+                f"{MAX_MAGNITUDE:g}, got {tok[1:]}"
+            )
+        cur[tok[0]] = values
+        where[-1][tok[0]] = number
+    return frames, where
+
+
+def check_amc(
+    skeleton: Skeleton, frames: list[dict[str, FloatArray]], where: list[dict[str, int]], path: Any
+) -> None:
+    """Raise ValueError (naming the file, line and bone) unless every frame of an AMC
+    file fits the skeleton: the root in every frame, each bone with one value per dof."""
+    for i, f in enumerate(frames):
+        if "root" not in f:
+            raise ValueError(f"{path}: frame {i + 1} has no root line")
+        for name, vals in f.items():
+            want = len(skeleton.root_order) if name == "root" else None
+            if name != "root":
+                bone = skeleton.bones.get(name)
+                if bone is None:
+                    raise ValueError(
+                        f"{path}, line {where[i][name]}: bone {name!r} is not in the skeleton"
+                    )
+                want = len(bone.dof)
+            if vals.size != want:
+                raise ValueError(
+                    f"{path}, line {where[i][name]}, bone {name!r}: {vals.size} values, the "
+                    f"skeleton gives it {want} degrees of freedom"
+                )
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 @overload

@@ -50,7 +50,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._validation import MAX_MAGNITUDE, FloatArray, check_range
-from .asfamc import forward_kinematics, read_amc, read_asf
+from .asfamc import check_amc, forward_kinematics, read_amc_lines, read_asf
 from .glitches import clean_positions
 from .trajectory import Trajectory, TrajectorySet
 
@@ -202,16 +202,29 @@ def from_pandas(
     out = []
     for trial, g in df.groupby("trial", sort=False):
         tid = str(trial)
-        g = g.sort_values("frame")
+        g = g.sort_values("frame", kind="stable")
         frame = g["frame"].to_numpy()
-        if not np.all(np.equal(np.mod(frame, 1), 0)) or np.abs(frame).max() > 2**52:
-            raise ValueError(f"trial {tid!r}: frame must hold integers (of sane size)")
+        odd = ~np.equal(np.mod(frame, 1), 0) | (np.abs(frame) > 2**52)
+        if odd.any():
+            raise ValueError(
+                f"column 'frame', row {_first(odd, g)}: trial {tid!r}: frame must hold "
+                f"integers (of sane size), got {frame[odd][0]!r}"
+            )
         frame = frame.astype(np.int64)
-        if np.any(np.diff(frame) == 0):
-            raise ValueError(f"trial {tid!r}: frame {frame[1:][np.diff(frame) == 0][0]} repeats")
+        same = np.diff(frame) == 0
+        if same.any():
+            rows = g.index[np.flatnonzero(same)[0] : np.flatnonzero(same)[0] + 2].tolist()
+            raise ValueError(
+                f"column 'frame', row {rows[1]}: trial {tid!r}: frame "
+                f"{frame[1:][same][0]} repeats (first at row {rows[0]})"
+            )
         labels = g["label"].unique()
         if len(labels) != 1:
-            raise ValueError(f"trial {tid!r}: the label changes within the trial ({labels})")
+            changed = (g["label"] != g["label"].iloc[0]).to_numpy()
+            raise ValueError(
+                f"column 'label', row {_first(changed, g)}: trial {tid!r}: the label changes "
+                f"within the trial ({list(labels)})"
+            )
         T = int(frame[-1] - frame[0] + 1)
         if 100 * len(frame) + 1000 < T:
             raise ValueError(
@@ -277,7 +290,8 @@ def read_csv(
             df, fps=fps, name=p.stem, resample=resample, clean=clean, label_names=label_names
         )
     except ValueError as exc:
-        raise ValueError(f"{p}: {str(exc).replace(', row ', ', line ')}") from exc
+        msg = str(exc).replace(", row ", ", line ").replace(" at row ", " at line ")
+        raise ValueError(f"{p}: {msg}") from exc
 
 
 def read_asf_amc(
@@ -298,7 +312,11 @@ def read_asf_amc(
         j = sk.joint_index(joint)
     except (KeyError, ValueError) as exc:
         raise ValueError(f"{asf}: no joint {joint!r}; the joints are {sk.order}") from exc
-    joints = forward_kinematics(sk, read_amc(amc))
+    frames, where = read_amc_lines(amc)
+    check_amc(sk, frames, where, amc)
+    if not frames:
+        raise ValueError(f"{amc}: no frames (no frame numbers)")
+    joints = forward_kinematics(sk, frames)
     tid = trial_id or Path(amc).stem
     if clean:
         joints, _ = clean_positions(joints, fps, tid)
@@ -396,22 +414,44 @@ def _parse_bvh(text: str, path: Path) -> tuple[list[dict[str, Any]], float, Floa
     if (take("the MOTION header"), take("the MOTION header")) != ("Frame", "Time:"):
         raise fail("'Frame Time:' must follow the number of frames")
     frame_time = number(float, "Frame Time:")
+    if not 0.0 < frame_time <= MAX_MAGNITUDE:
+        raise fail(f"Frame Time must be positive, got {frame_time}")
     n_ch = sum(len(j.get("channels", [])) for j in joints)
     first = tokens[pos][1] if pos < len(tokens) else len(lines) + 1
-    rows = [ln.split() for ln in lines[first - 1 :] if ln.strip()]
-    for i, row in enumerate(rows):
+    numbered = [(first + i, ln.split()) for i, ln in enumerate(lines[first - 1 :]) if ln.strip()]
+    for i, (at, row) in enumerate(numbered):
         if len(row) != n_ch:
             raise fail(f"frame {i + 1} has {len(row)} values, the HIERARCHY {n_ch} channels",
-                       first + i)  # fmt: skip
-    if len(rows) != n_frames:
-        raise ValueError(f"{path}: 'Frames: {n_frames}' but {len(rows)} frames follow")
+                       at)  # fmt: skip
+    if len(numbered) != n_frames:
+        raise ValueError(f"{path}: 'Frames: {n_frames}' but {len(numbered)} frames follow")
+    rows = [row for _, row in numbered]
+    cell: tuple[int, int] | None
     try:
         values = np.array(rows, dtype=float).reshape(n_frames, n_ch)
-    except ValueError as exc:
-        raise ValueError(f"{path}: the MOTION values are not all numbers ({exc})") from None
-    if not np.isfinite(values).all() or (np.abs(values) > MAX_MAGNITUDE).any():
-        raise ValueError(f"{path}: the MOTION values must be finite numbers of sane size")
+        ok = np.abs(values) <= MAX_MAGNITUDE
+        where = np.argwhere(~ok)
+        cell = None if ok.all() else (int(where[0, 0]), int(where[0, 1]))
+    except ValueError:
+        cell = next((r, k) for r, row in enumerate(rows) for k, v in enumerate(row)
+                    if not _is_number(v))  # fmt: skip
+    if cell is not None:
+        fr, ch = cell
+        fields = [(j["name"], name) for j in joints for name in j.get("channels", [])]
+        raise fail(
+            f"frame {fr + 1}, joint {fields[ch][0]}, channel {fields[ch][1]}: {rows[fr][ch]!r} "
+            f"is not a finite number of magnitude at most {MAX_MAGNITUDE:g}",
+            numbered[fr][0],
+        )
     return joints, frame_time, values
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def read_bvh_joints(
