@@ -31,6 +31,7 @@ __all__ = [
     "check_int",
     "check_magnitude",
     "check_range",
+    "reject_bool",
     "reject_complex",
 ]
 
@@ -50,8 +51,41 @@ def reject_complex(name: str, value: Any) -> None:
     ...
     TypeError: z must be real, got complex values
     """
-    if isinstance(value, complex) or np.iscomplexobj(value):
+    if isinstance(value, complex):
         raise TypeError(f"{name} must be real, got complex values")
+    try:
+        cplx = np.iscomplexobj(value)
+    except (TypeError, ValueError):  # ragged or odd: the conversion that follows names it
+        return
+    if cplx:
+        raise TypeError(f"{name} must be real, got complex values")
+
+
+def reject_bool(name: str, value: Any) -> None:
+    """Raise TypeError if `value` is a boolean or an array of booleans (numpy would take
+    True as 1.0: a flag passed where numbers are due).
+
+    Examples
+    --------
+    >>> reject_bool("z", [1.0, 0.0])
+    >>> reject_bool("z", [True, False])
+    Traceback (most recent call last):
+    ...
+    TypeError: z must hold numbers, got booleans
+    """
+    if isinstance(value, bool | np.bool_) or _holds_bool(value):
+        raise TypeError(f"{name} must hold numbers, got booleans")
+
+
+def _holds_bool(value: Any) -> bool:
+    """Whether a (nested) list, tuple or array holds a boolean."""
+    if isinstance(value, np.ndarray):
+        if value.dtype == np.bool_:
+            return True
+        return value.dtype == object and any(isinstance(v, bool | np.bool_) for v in value.flat)
+    if isinstance(value, list | tuple):
+        return any(isinstance(v, bool | np.bool_) or _holds_bool(v) for v in value)
+    return False
 
 
 def as_finite_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -90,6 +124,7 @@ def as_finite_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray
     if value is None:
         raise TypeError(f"{name} must be an array of shape {_shape_text(shape)}, got None")
     reject_complex(name, value)
+    reject_bool(name, value)
     try:
         arr = np.array(value, dtype=np.float64, copy=True)
     except (TypeError, ValueError) as exc:
@@ -285,6 +320,7 @@ def as_positions(name: str, value: Any) -> FloatArray:
            [nan, nan, nan]])
     """
     reject_complex(name, value)
+    reject_bool(name, value)
     try:
         P = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

@@ -81,6 +81,7 @@ from .._validation import (
     check_int,
     check_magnitude,
     check_range,
+    reject_bool,
     reject_complex,
 )
 from .errors import FilterDivergenceError, FilterResetWarning
@@ -372,6 +373,7 @@ class MEKFFilter:
         Hs = as_finite_array("hs", hs, (T, self.n_inputs))
         check_magnitude("hs", Hs)
         reject_complex("zs", zs)
+        reject_bool("zs", zs)
         try:
             Z = np.array(zs, dtype=float)
         except (TypeError, ValueError) as exc:

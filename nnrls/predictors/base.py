@@ -42,6 +42,7 @@ from .._validation import (
     as_positions,
     check_int,
     check_magnitude,
+    reject_bool,
     reject_complex,
 )
 from ..data.windows import Leads, input_vector, lead_frames, make_windows
@@ -473,6 +474,8 @@ def _position(value: Any) -> FloatArray | None:
     if value is None:
         return None
     reject_complex("position", value)
+    if type(value) is not np.ndarray or value.dtype == np.bool_:
+        reject_bool("position", value)
     try:
         p = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

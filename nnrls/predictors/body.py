@@ -55,6 +55,7 @@ from .._validation import (
     check_int,
     check_magnitude,
     check_range,
+    reject_bool,
     reject_complex,
 )
 from ..data.windows import Leads, lead_frames, smooth_positions
@@ -196,6 +197,7 @@ class BodyPredictor(ABC):
         A call that raises (a bad argument, a filter that diverges) leaves the predictor
         exactly as it was."""
         reject_complex("positions", positions)
+        reject_bool("positions", positions)
         try:
             P = np.asarray(positions, dtype=float)
         except (TypeError, ValueError) as exc:
