@@ -581,6 +581,7 @@ def predictor_cases() -> list[Case]:
 
 def sweep() -> list[Case]:
     """All cases."""
+    from tests.bad_inputs_classes import cases as class_cases
     from tests.bad_inputs_cli import cli_cases, environment_cases, file_cases, pipe_case
     from tests.bad_inputs_more import cases as more_cases
 
@@ -593,6 +594,7 @@ def sweep() -> list[Case]:
     return (
         filter_cases()
         + more_cases(check, _net(), train)
+        + class_cases(check)
         + data_cases()
         + predictor_cases()
         + file_cases()

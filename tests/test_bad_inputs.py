@@ -9,8 +9,25 @@ from tests.bad_inputs import Case, sweep
 
 CASES = sweep()
 
+#: Defects the sweep finds in files this branch does not own (nnrls/filters/rls_paa*.py):
+#: strict, so that the fix there turns them into failures to remove from here.
+KNOWN_DEFECTS = {
+    "bank: step(phi: huge (1e200))": "RLSPAABank (rls_paa.py _inputs/_real) has no magnitude "
+    "check for J filters: 1e200 in phi reaches the step and fails its health check, a message "
+    "that does not name phi",
+    "bank: step(z: booleans)": "RLSPAABank (rls_paa.py _real) takes a boolean z as numbers",
+    "bank: step(phi: booleans)": "RLSPAABank (rls_paa.py _real) takes a boolean phi as numbers",
+}
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+
+def _param(case: Case) -> object:
+    reason = KNOWN_DEFECTS.get(case.id)
+    if reason is None:
+        return case
+    return pytest.param(case, marks=pytest.mark.xfail(strict=True, reason=reason))
+
+
+@pytest.mark.parametrize("case", [_param(c) for c in CASES], ids=[c.id for c in CASES])
 def test_a_bad_input_gets_a_clear_error_and_changes_nothing(case: Case) -> None:
     outcome = case.run()
     assert outcome.verdict in ("clear", "handled"), f"{outcome.verdict}: {outcome.detail}"

@@ -216,3 +216,192 @@ def test_a_model_file_of_any_bytes(tmp_path_factory: pytest.TempPathFactory, dat
     path.write_bytes(data)
     with pytest.raises(ValueError, match=r"m\.npz"):
         load_predictor(path)
+
+
+# ------------------------------------------------------------------ every class (issue 23)
+#: Examples per class and entry point (the class sweep is 14 x 3 + 6 tests).
+WIDE = settings(SWEEP, max_examples=20)
+
+#: Values of every bad kind for one cell: huge finite, NaN, inf, complex, boolean, text.
+CELL = st.one_of(
+    st.sampled_from([1e200, -1e200, 1e31, np.nan, np.inf, -np.inf, 1j, True, "x", None]),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.complex_numbers(allow_nan=False, allow_infinity=False, min_magnitude=1e-3),
+)
+
+
+def _with(good: np.ndarray, at: int, cell: Any) -> Any:
+    """`good` (flattened position `at`) holding `cell`, as an object array or a list."""
+    out = good.astype(object)
+    out.flat[at % out.size] = cell
+    return out.tolist()
+
+
+def _zoo(name: str) -> Any:
+    from tests.predictor_zoo import BODY_ZOO, ZOO
+
+    if name not in _ZOO_BUILT:
+        _ZOO_BUILT[name] = ZOO[name][1]() if name in ZOO else BODY_ZOO[name][1]()
+    return pickle.loads(pickle.dumps(_ZOO_BUILT[name]))
+
+
+_ZOO_BUILT: dict[str, Any] = {}
+
+
+def refused_unchanged(obj: Any, call: Callable[[], Any]) -> Any:
+    """`call()`; if it is refused, the refusal has a message and `obj` is exactly as it
+    was (recursively: arrays with NaN in the same places; and as its pickle)."""
+    import copy
+
+    from tests.predictor_zoo import assert_same_state
+
+    before, raw = copy.deepcopy(obj), pickle.dumps(obj)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return call()
+    except (ValueError, TypeError, FilterDivergenceError) as exc:
+        # a FilterDivergenceError: a finite input so large that a filter's health check
+        # refuses the step (e.g. positions of 1e8 m), a refusal too
+        assert str(exc), "a refusal without a message"
+        assert_same_state(before, obj, type(obj).__name__)
+        assert pickle.dumps(obj) == raw, f"refused ({exc}) but the state changed"
+        return _REFUSED
+
+
+_REFUSED = object()
+
+
+def _valid_number(cell: Any) -> bool:
+    """Whether `cell` is a real number a predictor must accept (NaN, and None which numpy
+    reads as NaN: a missing value)."""
+    if cell is None:
+        return True
+    if isinstance(cell, bool) or not isinstance(cell, int | float):
+        return False
+    return bool(np.isnan(cell) or abs(cell) <= MAX_MAGNITUDE)
+
+
+def _class_names() -> list[str]:
+    from tests.predictor_zoo import ZOO
+
+    return sorted(ZOO)
+
+
+@pytest.mark.parametrize("name", _class_names())
+@WIDE
+@given(cell=CELL, at=st.integers(0, 2), shape=st.sampled_from([(3,), (2,), (1, 3), (4,)]))
+def test_every_class_observe(name: str, cell: Any, at: int, shape: tuple[int, ...]) -> None:
+    """observe: a bad cell or shape is refused with the state unchanged; an accepted one
+    was valid and gives a finite forecast."""
+    from tests.predictor_zoo import positions, started
+
+    pred = started(_zoo(name))
+    value = _with(np.resize(positions()[8], shape), at, cell)
+    out = refused_unchanged(pred, lambda: pred.observe(value))
+    if out is not _REFUSED:
+        assert shape == (3,) and _valid_number(cell), f"accepted {value!r}"
+        finite_forecast(pred)
+
+
+@pytest.mark.parametrize("name", _class_names())
+@WIDE
+@given(cell=CELL, at=st.integers(0, 59))
+def test_every_class_run_trial(name: str, cell: Any, at: int) -> None:
+    from tests.predictor_zoo import positions, started
+
+    pred = started(_zoo(name))
+    P = _with(positions(20, seed=2), at, cell)
+    out = refused_unchanged(pred, lambda: pred.run_trial(P, 1))
+    if out is not _REFUSED:
+        assert _valid_number(cell), f"accepted a cell {cell!r}"
+        assert np.isfinite(out.means).all() and np.isfinite(out.covs).all()
+
+
+@pytest.mark.parametrize("name", _class_names())
+@WIDE
+@given(cell=CELL, at=st.integers(0, 80), where=st.sampled_from(["past", "target"]))
+def test_every_class_adapt(name: str, cell: Any, at: int, where: str) -> None:
+    from tests.predictor_zoo import positions, started
+
+    pred = started(_zoo(name))
+    P = positions()
+    past = P[5 : 5 + pred.n_past]
+    target = P[[4 + pred.n_past + h for h in pred.leads]].ravel()
+    args = {"past": past, "target": target}
+    args[where] = _with(args[where], at, cell)
+    out = refused_unchanged(pred, lambda: pred.adapt(args["past"], args["target"]))
+    if out is not _REFUSED:
+        assert _valid_number(cell) and not np.isnan(float(cell)), f"accepted {cell!r} in {where}"
+        finite_forecast(pred)
+
+
+def _body_names() -> list[str]:
+    from tests.predictor_zoo import BODY_ZOO
+
+    return sorted(BODY_ZOO)
+
+
+@pytest.mark.parametrize("name", _body_names())
+@WIDE
+@given(cell=CELL, at=st.integers(0, 300))
+def test_every_body_class_run_trial(name: str, cell: Any, at: int) -> None:
+    from tests.predictor_zoo import BODY_ZOO, body_positions
+
+    pred = _zoo(name)
+    J = BODY_ZOO[name][2]
+    pred.run_trial(body_positions(J, 20))
+    P = _with(body_positions(J, 20), at, cell)
+    out = refused_unchanged(pred, lambda: pred.run_trial(P))
+    if out is not _REFUSED:
+        assert _valid_number(cell), f"accepted a cell {cell!r}"
+
+
+@SWEEP
+@given(z=st.one_of(st.lists(CELL, min_size=2, max_size=2), ODD),
+       h=st.one_of(st.lists(NUMBERS, min_size=4, max_size=4), ODD),
+       policy=st.sampled_from(["raise", "reset"]))  # fmt: skip
+def test_mekf_step(z: Any, h: Any, policy: str) -> None:
+    from tests.bad_inputs_more import _mekf
+
+    f = _mekf()
+    f.on_divergence = policy
+    out = refused_unchanged(f, lambda: done(f.step, z, h))
+    if out is not _REFUSED:
+        assert all(_valid_number(v) and not np.isnan(float(v)) for v in list(z) + list(h))
+        mean, cov = f.predict_measurement(np.zeros(4))
+        assert np.isfinite(mean).all() and np.isfinite(cov).all()
+
+
+@SWEEP
+@given(cell=CELL, at=st.integers(0, 17), which=st.sampled_from(["zs", "hs"]))
+def test_mekf_batch_filter(cell: Any, at: int, which: str) -> None:
+    from tests.bad_inputs_more import _mekf
+
+    f = _mekf()
+    g = np.random.default_rng(at)
+    args = {"zs": g.normal(size=(3, 2)), "hs": g.normal(size=(3, 4))}
+    args[which] = _with(args[which], at, cell)
+    out = refused_unchanged(f, lambda: f.batch_filter(args["zs"], args["hs"]))
+    if out is not _REFUSED:
+        assert _valid_number(cell) and (which == "zs" or not np.isnan(float(cell)))
+        assert np.isfinite(out.xs).all()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="RLSPAABank (rls_paa.py _inputs/_real, not this branch's) checks neither the "
+    "magnitude (1e30 < |z| or |phi|, up to 1e200, reaches the step) nor booleans (taken as "
+    "numbers) for J filters",
+)
+@SWEEP
+@given(cell=CELL, at=st.integers(0, 11), which=st.sampled_from(["z", "phi"]))
+def test_bank_step(cell: Any, at: int, which: str) -> None:
+    from tests.bad_inputs_more import _bank
+
+    b = _bank()
+    args = {"z": np.zeros((3, 2)), "phi": np.linspace(0.1, 1, 12).reshape(3, 4)}
+    args[which] = _with(args[which], at, cell)
+    out = refused_unchanged(b, lambda: done(b.step, args["z"], args["phi"]))
+    if out is not _REFUSED:
+        assert _valid_number(cell) and not np.isnan(float(cell)), f"accepted {cell!r} in {which}"
