@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from nnrls.filters import FilterDivergenceError, RLSPAAConfig, RLSPAAFilter
+from nnrls.filters import RLSPAAConfig, RLSPAAFilter
 from nnrls.filters.mekf import MEKFFilter, jacobian, mekf_step
 
 
@@ -196,10 +196,16 @@ def test_bad_input_raises_clearly_and_leaves_the_state(rng: np.random.Generator)
             MEKFFilter(_layers(rng), **kwargs)
     with pytest.raises(ValueError, match="layers"):
         MEKFFilter([(np.zeros((3, 2)), np.zeros(2)), (np.zeros((4, 1)), np.zeros(1))])
-    bad = MEKFFilter(_layers(rng), adapt=1, R=1e-300, P0=1e300, on_divergence="raise")
-    with pytest.raises(FilterDivergenceError):
-        for _ in range(5):
-            bad.step(np.full(3, 1e300), rng.normal(size=5) * 1e100)
+    # absurd scales are refused where they enter (the one magnitude check), before any
+    # step could overflow (they used to reach the health check)
+    with pytest.raises(ValueError, match="P0 must be in"):
+        MEKFFilter(_layers(rng), adapt=1, R=1e-300, P0=1e300)
+    big = MEKFFilter(_layers(rng), adapt=1, R=1e-300, P0=1e30, on_divergence="raise")
+    with pytest.raises(ValueError, match="h must be finite with magnitude"):
+        big.step(np.full(3, 1.0), rng.normal(size=5) * 1e100)
+    with pytest.raises(ValueError, match="z must be finite with magnitude"):
+        big.step(np.full(3, 1e300), rng.normal(size=5))
+    assert big.k == 0
 
 
 def test_whitened_last_layer_makes_neuron_blocks_exact(rng: np.random.Generator) -> None:
