@@ -50,7 +50,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._validation import MAX_MAGNITUDE, FloatArray, check_range
-from .asfamc import forward_kinematics, read_amc, read_asf
+from .asfamc import check_amc, forward_kinematics, read_amc_lines, read_asf
+from .bvh_text import parse_bvh
 from .glitches import clean_positions
 from .trajectory import Trajectory, TrajectorySet
 
@@ -202,16 +203,29 @@ def from_pandas(
     out = []
     for trial, g in df.groupby("trial", sort=False):
         tid = str(trial)
-        g = g.sort_values("frame")
+        g = g.sort_values("frame", kind="stable")
         frame = g["frame"].to_numpy()
-        if not np.all(np.equal(np.mod(frame, 1), 0)) or np.abs(frame).max() > 2**52:
-            raise ValueError(f"trial {tid!r}: frame must hold integers (of sane size)")
+        odd = ~np.equal(np.mod(frame, 1), 0) | (np.abs(frame) > 2**52)
+        if odd.any():
+            raise ValueError(
+                f"column 'frame', row {_first(odd, g)}: trial {tid!r}: frame must hold "
+                f"integers (of sane size), got {frame[odd][0]!r}"
+            )
         frame = frame.astype(np.int64)
-        if np.any(np.diff(frame) == 0):
-            raise ValueError(f"trial {tid!r}: frame {frame[1:][np.diff(frame) == 0][0]} repeats")
+        same = np.diff(frame) == 0
+        if same.any():
+            rows = g.index[np.flatnonzero(same)[0] : np.flatnonzero(same)[0] + 2].tolist()
+            raise ValueError(
+                f"column 'frame', row {rows[1]}: trial {tid!r}: frame "
+                f"{frame[1:][same][0]} repeats (first at row {rows[0]})"
+            )
         labels = g["label"].unique()
         if len(labels) != 1:
-            raise ValueError(f"trial {tid!r}: the label changes within the trial ({labels})")
+            changed = (g["label"] != g["label"].iloc[0]).to_numpy()
+            raise ValueError(
+                f"column 'label', row {_first(changed, g)}: trial {tid!r}: the label changes "
+                f"within the trial ({list(labels)})"
+            )
         T = int(frame[-1] - frame[0] + 1)
         if 100 * len(frame) + 1000 < T:
             raise ValueError(
@@ -277,7 +291,8 @@ def read_csv(
             df, fps=fps, name=p.stem, resample=resample, clean=clean, label_names=label_names
         )
     except ValueError as exc:
-        raise ValueError(f"{p}: {str(exc).replace(', row ', ', line ')}") from exc
+        msg = str(exc).replace(", row ", ", line ").replace(" at row ", " at line ")
+        raise ValueError(f"{p}: {msg}") from exc
 
 
 def read_asf_amc(
@@ -298,7 +313,11 @@ def read_asf_amc(
         j = sk.joint_index(joint)
     except (KeyError, ValueError) as exc:
         raise ValueError(f"{asf}: no joint {joint!r}; the joints are {sk.order}") from exc
-    joints = forward_kinematics(sk, read_amc(amc))
+    frames, where = read_amc_lines(amc)
+    check_amc(sk, frames, where, amc)
+    if not frames:
+        raise ValueError(f"{amc}: no frames (no frame numbers)")
+    joints = forward_kinematics(sk, frames)
     tid = trial_id or Path(amc).stem
     if clean:
         joints, _ = clean_positions(joints, fps, tid)
@@ -309,109 +328,6 @@ def read_asf_amc(
 
 # ----------------------------------------------------------------------------- BVH
 _AXES = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
-
-
-_CHANNELS = {f"{a}{k}" for a in "XYZ" for k in ("position", "rotation")}
-
-
-def _parse_bvh(text: str, path: Path) -> tuple[list[dict[str, Any]], float, FloatArray]:
-    """The joints, frame time and motion of a BVH text; errors name the file and line."""
-    lines = text.splitlines()
-    tokens = [(tok, i + 1) for i, ln in enumerate(lines) for tok in ln.split()]
-    pos = 0
-
-    def fail(msg: str, at: int | None = None) -> ValueError:
-        line = tokens[min(pos, len(tokens)) - 1][1] if at is None and tokens else at
-        return ValueError(f"{path}, line {line}: {msg}")
-
-    def take(what: str = "the HIERARCHY") -> str:
-        nonlocal pos
-        if pos >= len(tokens):
-            raise fail(f"the file ends inside {what}")
-        pos += 1
-        return tokens[pos - 1][0]
-
-    def number(kind: type, what: str) -> Any:
-        tok = take()
-        try:
-            return kind(tok)
-        except ValueError:
-            raise fail(f"{what} must be a number, got {tok!r}") from None
-
-    if not tokens or take().upper() != "HIERARCHY":
-        raise ValueError(f"{path}: not a BVH file (it does not start with HIERARCHY)")
-    joints: list[dict[str, Any]] = []
-    stack: list[int] = []
-    opened = False
-    while True:
-        tok = take()
-        if tok in ("ROOT", "JOINT"):
-            if (tok == "ROOT") != (not stack):
-                raise fail(f"{tok} {'inside a joint' if stack else 'outside the ROOT'}")
-            joints.append({"name": take(), "parent": stack[-1] if stack else -1, "end": False})
-            opened = False
-        elif tok == "End":
-            if not stack or take() != "Site":
-                raise fail("'End' must be 'End Site' inside a joint")
-            joints.append({"name": joints[stack[-1]]["name"] + "_end", "parent": stack[-1],
-                           "end": True, "channels": []})  # fmt: skip
-            opened = False
-        elif tok == "{":
-            if opened or not joints:
-                raise fail("'{' without a joint before it")
-            stack.append(len(joints) - 1)
-            opened = True
-        elif tok == "}":
-            if not stack:
-                raise fail("'}' without its '{'")
-            stack.pop()
-            opened = True
-            if not stack:
-                nxt = tokens[pos][0] if pos < len(tokens) else ""
-                if nxt != "ROOT":
-                    break
-        elif tok == "OFFSET":
-            if not stack:
-                raise fail("OFFSET outside a joint")
-            joint = joints[stack[-1]]
-            if "offset" in joint:
-                raise fail(f"a second OFFSET for {joint['name']}")
-            joint["offset"] = np.array([number(float, "OFFSET") for _ in range(3)])
-        elif tok == "CHANNELS":
-            if not stack or joints[stack[-1]]["end"]:
-                raise fail("CHANNELS outside a joint (or in an End Site)")
-            n = number(int, "the number of CHANNELS")
-            chans = [take() for _ in range(n)]
-            bad = [c for c in chans if c not in _CHANNELS]
-            if bad or n < 0:
-                raise fail(f"unknown channels {bad} (known: Xposition ... Zrotation)")
-            joints[stack[-1]]["channels"] = chans
-        else:
-            raise fail(f"unexpected {tok!r} in the HIERARCHY")
-    if take("the MOTION header").upper() != "MOTION":
-        raise fail("no MOTION section after the HIERARCHY")
-    if take("the MOTION header") != "Frames:":
-        raise fail("'Frames:' must follow MOTION")
-    n_frames = number(int, "Frames:")
-    if (take("the MOTION header"), take("the MOTION header")) != ("Frame", "Time:"):
-        raise fail("'Frame Time:' must follow the number of frames")
-    frame_time = number(float, "Frame Time:")
-    n_ch = sum(len(j.get("channels", [])) for j in joints)
-    first = tokens[pos][1] if pos < len(tokens) else len(lines) + 1
-    rows = [ln.split() for ln in lines[first - 1 :] if ln.strip()]
-    for i, row in enumerate(rows):
-        if len(row) != n_ch:
-            raise fail(f"frame {i + 1} has {len(row)} values, the HIERARCHY {n_ch} channels",
-                       first + i)  # fmt: skip
-    if len(rows) != n_frames:
-        raise ValueError(f"{path}: 'Frames: {n_frames}' but {len(rows)} frames follow")
-    try:
-        values = np.array(rows, dtype=float).reshape(n_frames, n_ch)
-    except ValueError as exc:
-        raise ValueError(f"{path}: the MOTION values are not all numbers ({exc})") from None
-    if not np.isfinite(values).all() or (np.abs(values) > MAX_MAGNITUDE).any():
-        raise ValueError(f"{path}: the MOTION values must be finite numbers of sane size")
-    return joints, frame_time, values
 
 
 def read_bvh_joints(
@@ -433,7 +349,7 @@ def read_bvh_joints(
         raise FileNotFoundError(f"no such BVH file: {p}") from exc
     except (IsADirectoryError, PermissionError) as exc:
         raise ValueError(f"{p}: cannot read it ({exc.strerror})") from exc
-    joints, frame_time, motion = _parse_bvh(text, p)
+    joints, frame_time, motion = parse_bvh(text, p)
     if not np.isfinite(frame_time) or frame_time <= 0:
         raise ValueError(f"{p}: Frame Time must be positive, got {frame_time}")
     T = motion.shape[0]
