@@ -374,12 +374,12 @@ def body_bones(trial: Any) -> list[tuple[int, int]]:
 
         return [(names.index(a), names.index(b)) for a, b in skeleton_bones()
                 if a in names and b in names]  # fmt: skip
+    from .data.bvh_text import parse_bvh
     from .data.directory import find_file
-    from .data.readers import _parse_bvh
 
     try:
         path = find_file(trial.source)
-        joints, _, _ = _parse_bvh(path.read_text(errors="replace"), path)
+        joints, _, _ = parse_bvh(path.read_text(errors="replace"), path)
     except (OSError, ValueError, KeyError):  # not a registered BVH file: no bones drawn
         return []
     out = []
