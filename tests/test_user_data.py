@@ -79,3 +79,18 @@ def test_bad_user_inputs_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[st
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert "error:" in err and "Traceback" not in err
+
+
+def test_a_split_of_trials_that_name_their_group_keeps_each_group_on_one_side() -> None:
+    from nnrls.data import Trajectory, TrajectorySet
+
+    trials = [
+        Trajectory(np.zeros((5, 3)), 1 + i % 3, f"t{i}", meta={"group": f"take{i % 4}"})
+        for i in range(24)
+    ]
+    for seed in range(5):
+        train, test = TrajectorySet(trials, "x").split(0.8, seed=seed)
+        g_train = {t.meta["group"] for t in train}
+        g_test = {t.meta["group"] for t in test}
+        assert g_train and g_test and not g_train & g_test
+        assert len(train) + len(test) == 24

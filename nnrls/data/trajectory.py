@@ -229,11 +229,16 @@ class TrajectorySet(Sequence[Trajectory]):
     def split(
         self, fraction: float = 0.8, *, seed: int | np.random.Generator = 0, stratify: bool = True
     ) -> tuple[TrajectorySet, TrajectorySet]:
-        """Split by trial into (train, test), seeded; never splits a trial.
+        """Split by trial into (train, test), seeded; never splits a trial, nor a group.
 
-        With `stratify`, each label's trials are split separately: ``round(fraction * n)``
-        go to train, but at least one trial stays on each side when a label has two or
-        more (a label with one trial goes to train). Order within each part is kept.
+        When trials name their group (``meta["group"]``: a person, a style, a take; the
+        segments of one recording share their take's) and there are two groups or more,
+        whole groups are split: ``round(fraction * G)`` of the G groups go to train, at
+        least one on each side, so the test measures a person or take never seen.
+        Otherwise, with `stratify`, each label's trials are split separately:
+        ``round(fraction * n)`` go to train, but at least one trial stays on each side
+        when a label has two or more (a label with one trial goes to train). Order within
+        each part is kept.
 
         Examples
         --------
@@ -241,9 +246,24 @@ class TrajectorySet(Sequence[Trajectory]):
         >>> train, test = ts.split(0.8, seed=1)
         >>> len(train), len(test), test.label_counts()
         (8, 2, {0: 1, 1: 1})
+        >>> people = TrajectorySet([Trajectory(np.zeros((3, 3)), 1, str(i),
+        ...                                    meta={"group": f"p{i % 5}"}) for i in range(10)])
+        >>> train, test = people.split(0.8, seed=1)
+        >>> sorted({t.meta["group"] for t in test}), len(train)
+        (['p3'], 8)
         """
         frac = check_range("fraction", fraction, 0.0, 1.0)
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        named = [str(tr.meta.get("group") or "") for tr in self._items]
+        units = sorted(set(named))
+        if all(named) and len(units) >= 2:
+            k = round(frac * len(units))
+            if 0.0 < frac < 1.0:
+                k = min(max(k, 1), len(units) - 1)
+            keep = {units[int(i)] for i in rng.permutation(len(units))[:k]}
+            train = [tr for tr, g in zip(self._items, named, strict=True) if g in keep]
+            test = [tr for tr, g in zip(self._items, named, strict=True) if g not in keep]
+            return TrajectorySet(train, self.name), TrajectorySet(test, self.name)
         groups: dict[int, list[int]] = {}
         for i, tr in enumerate(self._items):
             groups.setdefault(tr.label if stratify else 0, []).append(i)

@@ -34,6 +34,7 @@ from ..data import (
     list_datasets,
     load_dataset,
     prepare,
+    trial_group,
 )
 from ..data.glitches import mark_glitches
 from ..data.windows import lead_frames, leads_from_ms
@@ -243,6 +244,12 @@ def evaluate(
                             "needs at least 3 (trials are split whole into training and test)"
                         )
                     train, test = user[name].split(0.8, seed=s)
+                    shared = {trial_group(t) for t in train} & {trial_group(t) for t in test}
+                    if shared and s == seed_list[0]:
+                        log(f"note: {name}: test trials share {_n(len(shared), 'group')} "
+                            f"(take, person) with training trials ({sorted(shared)[:3]}): "
+                            "give a group column or more recordings to test on unseen "
+                            "ones")  # fmt: skip
                 else:
                     train, test = load_dataset(name, seed=s)
             except (DataNotFoundError, DataCorruptError) as exc:
