@@ -16,6 +16,7 @@ attribute the filter does not have (``f.Q = ...``), naming those it has;
 
 from __future__ import annotations
 
+import copy
 import operator
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -26,16 +27,8 @@ import numpy as np
 
 from ..gaussian import log_pdf
 
-__all__ = [
-    "Likelihoods",
-    "RLSPAABatchResult",
-    "ReadOnlyArray",
-    "Track",
-    "filter_repr",
-    "guarded_setattr",
-    "read_only",
-    "run_batch",
-]
+__all__ = ["Likelihoods", "RLSPAABatchResult", "ReadOnlyArray", "Track", "filter_repr",
+    "guarded_setattr", "read_only", "run_batch"]  # fmt: skip
 
 
 def _unwrap(x: Any) -> Any:
@@ -157,11 +150,14 @@ def guarded_setattr(obj: Any, name: str, value: Any) -> None:
 class Track:
     """What a filter changes at every step, in one holder (plain slots, cheap to set).
 
-    The states are immutable, so a deep copy (filterpy's Saver makes one at every step)
-    copies references, not arrays.
+    The states are never changed in place while the filter can hand them out; ``buf``
+    and ``prev`` are the compiled kernel's buffers holding ``state`` and ``prior_of``
+    (or None), ``pool`` the spare ones. A copy (deep, or pickled) copies the arrays and
+    starts with fresh buffers.
     """
 
-    __slots__ = ("K", "S", "ll", "out", "post", "prior", "prior_of", "state", "y", "z")
+    __slots__ = ("K", "S", "buf", "ll", "out", "pool", "post", "prev", "prior", "prior_of",
+                 "state", "y", "z")  # fmt: skip
 
     def __init__(self, state: Any, z: Any = None) -> None:
         self.state = self.prior = self.prior_of = self.post = state
@@ -171,6 +167,9 @@ class Track:
         self.S: Any = None
         self.K: Any = None
         self.ll: float | None = None
+        self.buf: Any = None
+        self.prev: Any = None
+        self.pool: list[Any] = []
 
     def copy(self) -> Track:
         new = Track.__new__(Track)
@@ -179,7 +178,15 @@ class Track:
         return new
 
     def __deepcopy__(self, memo: dict[int, Any]) -> Track:
-        return self.copy()
+        new = Track.__new__(Track)
+        for name in Track.__slots__:
+            setattr(new, name, copy.deepcopy(getattr(self, name), memo))
+        new.buf, new.prev, new.pool = None, None, []
+        return new
+
+    def __getstate__(self) -> Any:
+        state = {name: getattr(self, name) for name in Track.__slots__}
+        return None, state | {"buf": None, "prev": None, "pool": []}
 
 
 class Likelihoods:

@@ -23,15 +23,8 @@ import numpy as np
 
 from .._validation import check_int, check_range, reject_complex
 
-__all__ = [
-    "ANTI_WINDUP",
-    "MSEE_MODES",
-    "ON_DIVERGENCE",
-    "AntiWindup",
-    "MseeMode",
-    "OnDivergence",
-    "RLSPAAConfig",
-]
+__all__ = ["ANTI_WINDUP", "MSEE_MODES", "ON_DIVERGENCE", "AntiWindup", "MseeMode",
+    "OnDivergence", "RLSPAAConfig"]  # fmt: skip
 
 MseeMode = Literal["structured", "dense", "off"]
 AntiWindup = Literal["regularized"]

@@ -19,15 +19,8 @@ from .._validation import FloatArray, as_covariance, as_finite_array
 from .config import RLSPAAConfig
 from .rls_paa_step import KronState
 
-__all__ = [
-    "KRON_FORMAT",
-    "LINEAR_FORMAT",
-    "check_int_entry",
-    "check_matrix",
-    "kron_from_dict",
-    "kron_to_dict",
-    "options_from_dict",
-]
+__all__ = ["KRON_FORMAT", "LINEAR_FORMAT", "check_int_entry", "check_matrix",
+    "kron_from_dict", "kron_to_dict", "options_from_dict"]  # fmt: skip
 
 KRON_FORMAT = "nnrls-rlspaa-4"
 LINEAR_FORMAT = "nnrls-rlspaa-linear-4"

@@ -19,11 +19,13 @@ from typing import Any
 import numpy as np
 
 from .._validation import (
+    MAX_MAGNITUDE,
     FloatArray,
     as_covariance,
     as_finite_array,
     as_finite_vector,
     check_int,
+    check_magnitude,
     reject_complex,
 )
 from . import rls_paa_kernel as kernel
@@ -42,6 +44,14 @@ from .rls_paa_attributes import KronAttributes
 __all__ = ["RLSPAABank", "RLSPAAFilter"]
 
 _F64 = np.dtype(np.float64)
+_MAX2 = MAX_MAGNITUDE**2
+
+
+def _ready(a: Any, shape: tuple[int, ...]) -> bool:
+    """Whether `a` is a float64 array of `shape` of finite magnitude at most MAX_MAGNITUDE
+    (a sum of squares at most MAX_MAGNITUDE**2 is finite and bounds every entry)."""
+    ok = type(a) is np.ndarray and a.dtype == _F64 and a.shape == shape
+    return ok and bool(np.vdot(a, a) <= _MAX2)
 
 
 def _real(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -105,8 +115,8 @@ class RLSPAAFilter(KronAttributes):
     (1, 1)
     """
 
-    __slots__ = ("_F0", "_J", "_W", "__dict__", "__weakref__", "_axis", "_c", "_config",
-                 "_empty", "_m", "_n", "_ones", "_t", "_theta0", "n_resets")  # fmt: skip
+    __slots__ = ("_F0", "_J", "_W", "__dict__", "__weakref__", "_axis", "_c", "_config", "_empty",
+                 "_m", "_n", "_ones", "_shapes", "_t", "_theta0", "n_resets")  # fmt: skip
 
     def __init__(
         self,
@@ -157,6 +167,7 @@ class RLSPAAFilter(KronAttributes):
         self._c = self._constants(cfg, 0.5 * (R0 + R0.T))
         self._ones = np.ones(J, dtype=bool)
         self._empty = np.zeros((J, 0, 0))
+        self._shapes = ((J, m), (J, n)) if self._axis else ((m,), (n,))  # z's and phi's
         self.n_resets = 0
         self._start(self._initial())
 
@@ -195,19 +206,21 @@ class RLSPAAFilter(KronAttributes):
                 "do not excite; the default anti_windup='regularized' keeps F <= F0, and "
                 "on_divergence='reset' restarts instead of raising"
             )
-        warnings.warn(
-            f"RLS-PAA health check failed for {which} after {k} updates ({why}); reset to "
-            "the initial state",
-            FilterResetWarning,
-            stacklevel=4,
-        )
+        why = f"RLS-PAA health check failed for {which} after {k} updates ({why}); reset"
+        warnings.warn(f"{why} to the initial state", FilterResetWarning, stacklevel=4)
         self.n_resets += int(np.count_nonzero(bad))
         return True
 
     # ------------------------------------------------------------------ inputs
     def _inputs(self, z: Any, phi: Any, mask: Any) -> tuple[FloatArray, FloatArray, Any]:
-        """Validated z (J, m), phi (J, n) and the active filters (J,) (or None: all)."""
+        """Validated z (J, m), phi (J, n) and the active filters (J,) (or None: all).
+
+        Every observed entry must be finite with magnitude at most MAX_MAGNITUDE; the
+        usual call (float64 arrays, all filters observed) is checked by two dot products.
+        """
         J, m, n = self._J, self._m, self._n
+        if mask is None and _ready(z, self._shapes[0]) and _ready(phi, self._shapes[1]):
+            return z.reshape(J, m), phi.reshape(J, n), None
         if phi is None:
             raise TypeError(f"phi must be given (the features of this step, {n} values)")
         if isinstance(phi, (int, float, complex, np.number)):
@@ -238,7 +251,9 @@ class RLSPAAFilter(KronAttributes):
                 "z must be finite for the observed filters; pass mask= (False for a filter "
                 "not observed this frame) rather than a NaN row"
             )
-        if mask is None:
+        check_magnitude("phi", P[act])
+        check_magnitude("z", Z[act])
+        if act.all():
             return Z, P, None
         return np.where(act[:, None], Z, 0.0), np.where(act[:, None], P, 0.0), act
 
@@ -260,8 +275,7 @@ class RLSPAAFilter(KronAttributes):
 
     def _check_row(self, z: Any, phi: Any) -> tuple[Any, Any]:
         zz, pp, _ = self._inputs(np.zeros(self.z.shape) if z is None else z, phi, None)
-        return (None if z is None else zz if self._axis else zz[0]), (
-            pp if self._axis else pp[0])  # fmt: skip
+        return None if z is None else zz if self._axis else zz[0], pp if self._axis else pp[0]
 
     # ------------------------------------------------------------------ filter API
     def predict_measurement(self, phi: Any, R: Any = None) -> tuple[FloatArray, FloatArray]:
@@ -282,7 +296,8 @@ class RLSPAAFilter(KronAttributes):
             (eq. update_x).
         """
         J, n = self._J, self._n
-        P = as_finite_array("phi", phi, (J, n) if self._axis else (n,)).reshape(J, n)
+        shape = self._shapes[1]
+        P = (phi if _ready(phi, shape) else as_finite_array("phi", phi, shape)).reshape(J, n)
         RR = self._W if R is None else self._check_W("R", R)
         with np.errstate(over="ignore", invalid="ignore"):
             mean, cov = step.forecast(self._t.state, self._W, RR, P)
@@ -298,11 +313,12 @@ class RLSPAAFilter(KronAttributes):
         """Time update (eq. update_F): :math:`F \\leftarrow F/\\lambda_1`, or stabilised."""
         state = step.predict(self._t.state, self._c)
         ok = step.gain_health(state.gain, self._c.information)
-        bad = None if ok is None else ~ok
-        if bad is not None and bad.any():
-            self._diverged(bad, "the adaptation gain F wound up and would overflow")
-            state = self._initial(bad, state)
-        self._t.state = self._t.prior = self._t.prior_of = state
+        if ok is not None and not ok.all():
+            self._diverged(~ok, "the adaptation gain F wound up and would overflow")
+            state = self._initial(~ok, state)
+        t = self._t
+        t.state = t.prior = t.prior_of = state
+        t.buf = t.prev = None  # `state` shares arrays with the buffers: never reuse them
 
     def update(self, z: Any, phi: Any = None, mask: Any = None, *, R: Any = None) -> None:
         """Measurement update with target z for features phi; ``z=None`` skips.
@@ -326,21 +342,6 @@ class RLSPAAFilter(KronAttributes):
             self.predict()
             self.update(None)
             return
-        cfg = self._config
-        if (
-            cfg.backend == "compiled"
-            and R is None
-            and mask is None
-            and not self._axis
-            and type(z) is np.ndarray
-            and type(phi) is np.ndarray
-            and z.dtype == _F64
-            and phi.dtype == _F64
-            and z.shape == (self._m,)
-            and phi.shape == (self._n,)
-        ):  # the fast path: the kernel checks finiteness itself
-            self._measure(z.reshape(1, -1), phi.reshape(1, -1), None, self._W, 1.0, True)
-            return
         zz, pp, act = self._inputs(z, phi, mask)
         RR, c = self._noise(R)
         self._measure(zz, pp, act, RR, c, forget=True)
@@ -348,16 +349,17 @@ class RLSPAAFilter(KronAttributes):
     def _measure(
         self, z: FloatArray, phi: FloatArray, act: Any, R: FloatArray, c: float, forget: bool
     ) -> None:
-        old = self._t.state
+        """The step on validated inputs; nothing changes before it is known to be good."""
         if self._config.backend == "compiled" and self._compiled(z, phi, act, R, c, forget):
-            if forget:  # the prior snapshot is made from `old` when read
-                self._t.prior, self._t.prior_of = None, old
-            self._t.z, self._t.ll, self._t.post = z.copy(), None, self._t.state
             return
-        saved = self._t.copy()
-        if forget:  # the time update
-            self.predict()
-        prior = self._t.state
+        t = self._t
+        prior = t.state
+        if forget:  # the time update (and, for plain forgetting, its wind-up check)
+            prior = step.predict(prior, self._c)
+            ok = step.gain_health(prior.gain, self._c.information)
+            if ok is not None and not ok.all():
+                self._diverged(~ok, "the adaptation gain F wound up and would overflow")
+                prior = self._initial(~ok, prior)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             new, out = step.update(prior, self._c, z, phi, self._W, R, c, act)
             bad, why = step.health(new, out, phi)
@@ -366,27 +368,39 @@ class RLSPAAFilter(KronAttributes):
             out = step.StepOutput(*[np.where(act.reshape((-1,) + (1,) * (a.ndim - 1)), a, np.nan)
                                     for a in out])  # fmt: skip
         if bad.any():
-            try:
-                self._diverged(bad, why)
-            except FilterDivergenceError:
-                self._t = saved
-                raise
+            self._diverged(bad, why)  # raises with the state untouched, or resets
             new = self._initial(bad, new)
-        t = self._t
+        if forget:
+            t.prior = t.prior_of = prior
         t.state, t.post, t.out, t.z, t.ll = new, new, out, z.copy(), None
+        t.buf = t.prev = None  # `new` may share arrays with them
 
     def _compiled(
         self, z: FloatArray, phi: FloatArray, act: Any, R: FloatArray, c: float, forget: bool
     ) -> bool:
-        """The step by the kernel; False (nothing changed) when the numpy step must decide."""
-        act = self._ones if act is None else act
-        done = kernel.run(self._t.state, self._c, z, phi, act, self._W, R, c, forget, self._empty)
-        if done is None:
-            return False  # the numpy step reports (or resets) it
-        if isinstance(done, int):
-            self._inputs(z[0], phi[0], None)  # a non-finite input: the ValueError naming it
+        """The step by the kernel, into spare buffers; False (nothing changed) when the numpy
+        step must decide (a filter failed the health check: it reports or resets it)."""
+        t = self._t
+        pool, old = t.pool, t.state
+        J, m, n, w = self._J, self._m, self._n, self._config.window
+        b = pool.pop() if pool and pool[-1].free() else kernel.Buffers(J, m, n, w,
+            old.N is not None, self._empty)  # fmt: skip
+        par, flags = kernel.arguments(self._c, old.N is not None, forget, c)
+        worst = kernel.kron_step(
+            *(t.buf.inputs if t.buf is not None and t.buf.state is old else kernel.inputs(
+                old, self._empty)), phi, z, self._ones if act is None else act, self._W, R,
+            self._c.R0, par, flags, *b.args)  # fmt: skip
+        if worst != kernel.OK:
+            pool.append(b)
+            if worst != kernel.UNHEALTHY:  # validated inputs cannot be refused here
+                raise ValueError("z and phi must be finite with magnitude at most 1e30")
             return False
-        self._t.state, self._t.out = done
+        if forget:  # the prior is made from `old` when read; the buffers before it are spare
+            if t.prev is not None and len(pool) < 2:
+                pool.append(t.prev)
+            t.prior, t.prior_of = None, old
+        t.prev, t.buf, t.state, t.post = t.buf, b, b.state, b.state
+        t.out, t.z, t.ll = b.out, z.copy(), None
         return True
 
     def batch_filter(self, zs: Any, phis: Any, *, store_gain: bool = False) -> RLSPAABatchResult:

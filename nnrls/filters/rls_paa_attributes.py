@@ -84,7 +84,8 @@ class KronAttributes(Likelihoods):
     @staticmethod
     def _constants(cfg: RLSPAAConfig, R0: FloatArray) -> step.KronConstants:
         information = cfg.anti_windup == "regularized"
-        return step.KronConstants(cfg.lam1, cfg.lam2, information, cfg.drift, R0)
+        mu = (1.0 - cfg.lam1) * R0
+        return step.KronConstants(cfg.lam1, cfg.lam2, information, cfg.drift, R0, mu)
 
     def _check_W(self, name: str, value: Any) -> FloatArray:
         J, m = self._J, self._m
@@ -293,3 +294,4 @@ class KronAttributes(Likelihoods):
     def _commit(self, state: step.KronState) -> None:
         t = self._t
         t.state = t.prior = t.prior_of = t.post = state
+        t.buf = t.prev = None  # `state` shares arrays with the buffers: never reuse them

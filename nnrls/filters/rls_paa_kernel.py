@@ -4,8 +4,8 @@ r"""The step of :mod:`nnrls.filters.rls_paa_step`, compiled (numba, the ``fast``
 update) of J filters on the same (J, ...) arrays as the numpy step, with the same
 equations in the same order, and the same health check; ``backend="compiled"`` of
 :class:`~nnrls.filters.RLSPAAFilter` calls it (the tests hold the two to 1e-12 over
-100,000 steps). It reads the state and writes new arrays: the state is never changed
-in place.
+100,000 steps). It reads the state and writes the next one into other arrays
+(:class:`Buffers`, reused once nothing can see them).
 
 Every symmetric update is written as a product of two entries of one vector
 (``v_i * v_j`` for ``c a a^T``, ``v = sqrt(c) a``), and products are not contracted
@@ -19,14 +19,16 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
-from .rls_paa_step import KronConstants, KronState, StepOutput
+from .._validation import MAX_MAGNITUDE, FloatArray
+from .rls_paa_step import GAIN_LIMIT, KronConstants, KronState, StepOutput
 
-__all__ = ["BAD_PHI", "BAD_Z", "OK", "UNHEALTHY", "available", "kron_step", "require", "run"]
+__all__ = ["BAD_PHI", "BAD_Z", "OK", "UNHEALTHY", "Buffers", "arguments", "available",
+           "inputs", "kron_step", "require"]  # fmt: skip
 
 try:  # pragma: no cover - depends on the environment
     import numba
@@ -37,8 +39,6 @@ except ImportError:  # pragma: no cover - depends on the environment
 
 #: status codes, per filter
 OK, BAD_PHI, BAD_Z, UNHEALTHY = 0, 1, 2, 3
-#: the trace of F beyond which the time update is refused (as the numpy step's)
-_GAIN_LIMIT = 1e300
 
 
 def available() -> bool:
@@ -137,11 +137,11 @@ def _kron_step(
             Sj[:, :] = math.nan
             Kj[:] = math.nan
             continue
-        code = OK  # the inputs: phi, then z, finite
+        code = OK  # the inputs: phi, then z, finite and of magnitude at most MAX_MAGNITUDE
         for a in range(n):
-            code = code if math.isfinite(ph[a]) else BAD_PHI
+            code = code if abs(ph[a]) <= MAX_MAGNITUDE else BAD_PHI
         for a in range(m):
-            code = code if code != OK or math.isfinite(zj[a]) else BAD_Z
+            code = code if code != OK or abs(zj[a]) <= MAX_MAGNITUDE else BAD_Z
         if code != OK:
             status[j] = code
             worst = max(worst, code)
@@ -199,7 +199,7 @@ def _kron_step(
             trace = 0.0
             for a in range(n):
                 trace += g * G[a, a]
-            if not trace < _GAIN_LIMIT:
+            if not trace < GAIN_LIMIT:  # the time update would overflow
                 status[j] = UNHEALTHY
                 worst = max(worst, UNHEALTHY)
                 continue
@@ -309,47 +309,51 @@ if _NUMBA:  # pragma: no cover - depends on the environment
 
 
 @functools.lru_cache(maxsize=64)
-def _arguments(c: KronConstants, msee: bool, forget: bool, scale: float) -> tuple[Any, Any]:
+def arguments(c: KronConstants, msee: bool, forget: bool, scale: float) -> Any:
     """The kernel's parameters and flags for constants `c` (made once, then reused)."""
     par = np.array([c.lam1, c.lam2, scale])
     flags = np.array([c.information, msee, c.drift, forget], dtype=np.int64)
-    par.setflags(write=False)
-    flags.setflags(write=False)
     return par, flags
 
 
-def run(
-    s: KronState,
-    c: KronConstants,
-    z: FloatArray,
-    phi: FloatArray,
-    active: Any,
-    W: FloatArray,
-    R: FloatArray,
-    scale: float,
-    forget: bool,
-    empty: FloatArray,
-) -> tuple[KronState, StepOutput] | int | None:
-    """One step by :func:`kron_step`: the new state and outputs; the status BAD_PHI or BAD_Z
-    for a non-finite input; None when a filter failed its health check (nothing changed:
-    the numpy step then applies the divergence policy)."""
-    msee = s.N is not None
-    N, E, ib, gb = (s.N, s.E, s.innov, s.gains) if msee else (empty, empty, empty, empty)
-    new = [np.empty_like(a) for a in (s.theta, s.gain, N, E, ib, gb)] if msee else [
-        np.empty_like(s.theta), np.empty_like(s.gain), empty, empty, empty, empty]  # fmt: skip
-    counts = [np.empty_like(s.n_changes), np.empty_like(s.pos), np.empty_like(s.k)]
-    J, m, n = s.theta.shape
-    innov, S, K = np.empty((J, m)), np.empty((J, m, m)), np.empty((J, n))
-    denom, status = np.empty(J), np.empty(J, dtype=np.int64)
-    par, flags = _arguments(c, msee, forget, scale)
-    worst = kron_step(
-        s.theta, s.gain, N, E, ib, gb, s.n_changes, s.pos, s.k, phi, z, active, W, R, c.R0,
-        par, flags, *new, *counts, innov, S, K, denom, status,
-    )  # fmt: skip
-    if worst in (BAD_PHI, BAD_Z):
-        return int(worst)
-    if worst != OK:
-        return None
-    th, G, *parts = new
-    kept: list[Any] = parts if msee else [None] * 4
-    return KronState(th, G, *kept, *counts), StepOutput(innov, S, K, denom)
+class Buffers:
+    """The arrays one kernel call writes: a new state and its outputs, for J filters.
+
+    Carved out of one allocation, so that one reference count tells whether anything
+    else (a view the user kept, filterpy's Saver) holds any of them: only when
+    :meth:`free` may the filter give them to the kernel again. ``args`` are the kernel's
+    outputs, ``inputs`` the state's arrays as it reads them (placeholders, MSEE off).
+    """
+
+    __slots__ = ("args", "inputs", "out", "owner", "refs", "state")
+
+    def __init__(self, J: int, m: int, n: int, w: int, msee: bool, empty: FloatArray) -> None:
+        shapes: list[tuple[int, ...]] = [(m, n), (n, n)]
+        shapes += [(n, n), (m, n), (w, m), (w, n)] if msee else []
+        shapes += [(m,), (m, m), (n,), ()]  # innovation, S, K, denominator
+        ends = np.cumsum([0] + [J * math.prod(sh) for sh in shapes])
+        self.owner: Any = np.empty(ends[-1] + 4 * J)
+        arrays = [
+            self.owner[a:b].reshape(J, *sh)
+            for a, b, sh in zip(ends, ends[1:], shapes, strict=False)
+        ]
+        ints = self.owner[ends[-1] :].view(np.int64)  # n_changes, pos, k, status
+        counts = [ints[i * J : (i + 1) * J] for i in range(4)]
+        theta, gain, *rest = arrays
+        self.state = KronState(theta, gain, *(rest[:4] if msee else [None] * 4), *counts[:3])
+        self.out = StepOutput(*rest[-4:])
+        held = rest[:4] if msee else [empty] * 4
+        self.args: tuple[Any, ...] = (theta, gain, *held, *counts[:3], *rest[-4:], counts[3])
+        self.inputs = self.args[:9]
+        del ints  # what holds the owner from now on: the views above
+        self.refs = sys.getrefcount(self.owner)
+
+    def free(self) -> bool:  # nothing but this object holds the arrays
+        return sys.getrefcount(self.owner) == self.refs
+
+
+def inputs(s: KronState, empty: FloatArray) -> tuple[Any, ...]:
+    """The state's arrays as :func:`kron_step` reads them."""
+    if s.N is None:
+        return (s.theta, s.gain, empty, empty, empty, empty, s.n_changes, s.pos, s.k)
+    return tuple(s)

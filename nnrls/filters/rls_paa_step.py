@@ -54,24 +54,15 @@ from scipy.linalg.lapack import dposv
 
 from .._validation import FloatArray
 
-__all__ = [
-    "GAIN_LIMIT",
-    "KronConstants",
-    "KronState",
-    "StepOutput",
-    "forecast",
-    "gain_health",
-    "health",
-    "predict",
-    "update",
-]
+__all__ = ["GAIN_LIMIT", "KronConstants", "KronState", "StepOutput", "forecast",
+    "gain_health", "health", "predict", "update"]  # fmt: skip
 
 #: F may not wind up beyond this trace: the next time update would overflow
 GAIN_LIMIT = 1e300
 
 
 class KronState(NamedTuple):
-    """Everything that changes from step to step, for J filters (never changed in place)."""
+    """Everything that changes from step to step, for J filters (not changed in place)."""
 
     theta: FloatArray  #: (J, m, n) parameters
     gain: FloatArray  #: (J, n, n) F, or R = F^-1 in information form
@@ -83,9 +74,6 @@ class KronState(NamedTuple):
     pos: Any  #: (J,) int64, next slot
     k: Any  #: (J,) int64, updates made with a measurement
 
-    def __deepcopy__(self, memo: dict[int, Any]) -> KronState:
-        return self  # immutable by construction: a step returns a new state
-
 
 @dataclass(frozen=True, eq=False)
 class KronConstants:
@@ -96,9 +84,7 @@ class KronConstants:
     information: bool  #: stabilised forgetting, the gain carried as R = F^-1
     drift: bool  #: include the drift estimate in E
     R0: FloatArray  #: (n, n) the inverse of F0
-
-    def __deepcopy__(self, memo: dict[int, Any]) -> KronConstants:
-        return self
+    muR0: FloatArray  #: (n, n) (1 - lam1) R0, the stabilised forgetting's pull
 
 
 class StepOutput(NamedTuple):
@@ -137,25 +123,30 @@ def forecast(
 
 def predict(s: KronState, c: KronConstants) -> KronState:
     r"""The time update of eq. (update_F): :math:`F/\lambda_1`, or stabilised forgetting."""
+    return s._replace(gain=_forget(s.gain, c))
+
+
+def _forget(gain: FloatArray, c: KronConstants) -> FloatArray:
     if c.information:
-        return s._replace(gain=c.lam1 * s.gain + (1.0 - c.lam1) * c.R0)  # R <- l1 R + (1-l1) R0
-    return s._replace(gain=s.gain / c.lam1)  # F <- F / lam1
+        out: FloatArray = c.lam1 * gain + c.muR0  # R <- lam1 R + (1 - lam1) R0
+        return out
+    return gain / c.lam1  # F <- F / lam1
 
 
 def _rls_gain(
     gain: FloatArray, phi: FloatArray, c: KronConstants
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """K, the new gain matrix and the denominator, per filter (eq. update_F)."""
+    pp = _outer(phi, phi)
     if c.information:
-        new = gain + c.lam2 * _outer(phi, phi)  # R' = R + lam2 phi phi^T
+        new = gain + (pp if c.lam2 == 1.0 else c.lam2 * pp)  # R' = R + lam2 phi phi^T
         K = np.empty_like(phi)
         for j in range(phi.shape[0]):  # K = R'^-1 phi by Cholesky (NaN if not PD)
             _, K[j], info = dposv(new[j], phi[j])
             if info != 0:
                 K[j] = np.nan
-        q = 1.0 - c.lam2 * np.vecdot(phi, K)  # 1 / (1 + lam2 phi^T F phi)
-        denom = np.where(q > 0.0, 1.0 / np.where(q > 0.0, q, 1.0), np.nan)
-        return K, new, denom
+        # 1 / (1 + lam2 phi^T F phi) = 1 - lam2 phi^T K: not positive when unhealthy
+        return K, new, 1.0 / (1.0 - c.lam2 * np.vecdot(phi, K))
     Fphi = _col(gain, phi)
     denom = 1.0 + c.lam2 * np.vecdot(phi, Fphi)  # 1 + lam2 phi^T F phi
     K = Fphi / denom[:, None]  # K = F phi / (1 + lam2 phi^T F phi)
@@ -172,16 +163,17 @@ def update(
     R: FloatArray,
     scale: float = 1.0,
     active: Any = None,
+    forget: bool = False,
 ) -> tuple[KronState, StepOutput]:
-    """The measurement update of every filter (the gain already forgotten). Pure.
+    """The measurement update of every filter (after the time update if `forget`). Pure.
 
     `z` (J, m) and `phi` (J, n) are validated and finite; `W` (J, m, m) is the noise the
     MSEE factor carries, `R` the noise of this step (``scale * W``). Filters not
-    `active` ((J,) bool, default all) keep their state.
+    `active` ((J,) bool, default all) keep their state (forgotten if `forget`).
     """
     innov = z - _col(s.theta, phi)  # x_tilde = z - Phi theta (eq. prediction)
-    K, gain, denom = _rls_gain(s.gain, phi, c)
-    theta = s.theta + innov[:, :, None] * K[:, None, :]  # theta + x_tilde K^T (update_theta)
+    K, gain, denom = _rls_gain(_forget(s.gain, c) if forget else s.gain, phi, c)
+    theta = s.theta + _outer(innov, K)  # theta + x_tilde K^T (update_theta)
     N, E, ib, gb, nc, pos = s.N, s.E, s.innov, s.gains, s.n_changes, s.pos
     if N is None or E is None or ib is None or gb is None:
         S = np.array(R)  # X_xx = W with the MSEE off
@@ -195,12 +187,13 @@ def update(
         E = E - _outer(e, K)  # E - e K^T (+ dtheta below)
         if c.drift:  # the change x_tilde K^T joins the window of the last n_w changes
             ib, gb, nc, pos, dtheta = _push(ib, gb, nc, pos, innov, K)
-            E = E + dtheta
+            E += dtheta
     new = KronState(theta, gain, N, E, ib, gb, nc, pos, s.k + 1)
     out = StepOutput(innov, S, K, denom)
-    if active is None or np.all(active):
+    if active is None:
         return new, out
-    return _keep_inactive(s, new, np.asarray(active, dtype=bool)), out
+    old = s._replace(gain=_forget(s.gain, c)) if forget else s
+    return _keep_inactive(old, new, np.asarray(active, dtype=bool)), out
 
 
 def _push(
@@ -210,10 +203,11 @@ def _push(
     changes (the drift estimate), per filter."""
     w = ib.shape[1]
     ib, gb = ib.copy(), gb.copy()
-    if (pos == pos[0]).all() and (nc == nc[0]).all():  # the filters in step (as usual)
+    if len(pos) == 1 or ((pos == pos[0]).all() and (nc == nc[0]).all()):  # in step (as usual)
         p, c = int(pos[0]), min(int(nc[0]) + 1, w)
         ib[:, p], gb[:, p] = innov, K
-        dtheta = np.matmul(ib[:, :c].transpose(0, 2, 1), gb[:, :c]) / c
+        dtheta = np.matmul(ib[:, :c].transpose(0, 2, 1), gb[:, :c])
+        dtheta /= c
         return ib, gb, np.full_like(nc, c), np.full_like(pos, (p + 1) % w), dtheta
     rows = np.arange(len(pos))
     ib[rows, pos], gb[rows, pos] = innov, K
@@ -233,11 +227,6 @@ def _keep_inactive(old: KronState, new: KronState, act: Any) -> KronState:
     return KronState(*parts)
 
 
-def _finite_rows(a: FloatArray) -> Any:
-    """Per filter: whether the sum of its entries is finite (so is every entry)."""
-    return np.isfinite(a.reshape(a.shape[0], -1).sum(axis=1))
-
-
 def gain_health(gain: FloatArray, information: bool) -> Any:
     """Per filter: whether F is still far from overflowing after a time update (None:
     all are, as with stabilised forgetting, which keeps F <= F0)."""
@@ -249,20 +238,26 @@ def gain_health(gain: FloatArray, information: bool) -> Any:
 def health(new: KronState, out: StepOutput, phi: FloatArray) -> tuple[Any, str]:
     """Per filter: whether the step failed its health check, and the first reason.
 
-    A positive, finite RLS denominator; a finite innovation and covariance; a finite next
-    forecast at the same features; a finite MSEE. One sum per filter tests them all (a
-    sum is finite only if every term is; an overflow of finite terms counts as a
-    failure); the reason is looked for only when a filter failed. Call it under
-    ``np.errstate(over="ignore", invalid="ignore")``.
+    A positive, finite RLS denominator; a finite forecast covariance; a finite next
+    forecast at the same features (so a finite innovation and theta); a finite MSEE (the
+    trace of N, the new E phi). One sum per filter tests them all
+    (a sum is finite only if every term is; an overflow of finite terms counts as a
+    failure, and log d is finite only for 0 < d < inf); the reason is looked for only
+    when a filter failed. Call it under ``np.errstate(over, invalid, divide="ignore")``.
+    The compiled kernel checks these and the innovation as well.
     """
     d = out.denom
-    total = out.innovation.sum(axis=1) + out.S.sum(axis=(1, 2)) + _col(new.theta, phi).sum(axis=1)
+    total = np.log(d) + _col(new.theta, phi).sum(axis=1) + out.S.sum(axis=(1, 2))
     if new.N is not None and new.E is not None:
         e = _col(new.E, phi)
-        total += np.einsum("jii->j", new.N) + (e * e).sum(axis=1)
-    bad = ~((d > 0.0) & (d < np.inf) & np.isfinite(total))
+        total += np.einsum("jii->j", new.N) + np.vecdot(e, e)
+    bad = ~np.isfinite(total)
     if not bad.any():
         return bad, ""
+
+    def _finite_rows(a: FloatArray) -> Any:  # the sum of each filter's entries is finite
+        return np.isfinite(a.reshape(a.shape[0], -1).sum(axis=1))
+
     checks = [
         ((d > 0.0) & (d < np.inf), "the RLS denominator is not positive and finite"),
         (_finite_rows(out.innovation), "the innovation is not finite (theta or an input is not)"),
