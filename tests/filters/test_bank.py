@@ -91,22 +91,87 @@ def test_bad_input_is_refused_and_changes_nothing() -> None:
         RLSPAABank(2, 3, 3, msee="dense")
 
 
-def test_divergence_raises_or_resets_the_joint() -> None:
+def _overflowing(bank: RLSPAABank) -> None:
+    """Filter 1's theta at the largest float: its next forecast overflows."""
+    theta = np.zeros(bank.theta.shape)
+    theta[1] = 1e308
+    bank.theta = theta
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_divergence_raises_or_resets_the_joint(backend: str) -> None:
+    if backend == "compiled":
+        pytest.importorskip("numba")
     zs, phis, _ = data(2, 3)
-    bank = RLSPAABank(2, 12, 9, config=RLSPAAConfig.paper(var_w=1e-3))
-    huge = phis[0].copy()
-    huge[1] *= 1e200
+    cfg = RLSPAAConfig.paper(var_w=1e-3, backend=backend)
+    bank = RLSPAABank(2, 12, 9, config=cfg)
+    _overflowing(bank)
+    before = bank.state_dict()
     with pytest.raises(FilterDivergenceError, match=r"filters \[1\]"):
-        bank.step(zs[0], huge)
+        bank.step(zs[0], phis[0])
     assert bank.k.tolist() == [0, 0]
-    reset = RLSPAABank(2, 12, 9, config=RLSPAAConfig.paper(var_w=1e-3, on_divergence="reset"))
+    for key, value in bank.state_dict().items():
+        np.testing.assert_array_equal(value, before[key])
+    reset = RLSPAABank(2, 12, 9, config=cfg.replace(on_divergence="reset"))
+    _overflowing(reset)
     with pytest.warns(FilterResetWarning, match="reset"):
-        reset.step(zs[0], huge)
+        reset.step(zs[0], phis[0])
     assert reset.k.tolist() == [1, 0] and np.isfinite(reset.theta).all()
     twin = pickle.loads(pickle.dumps(reset))
     twin.step(zs[1], phis[1])
     reset.step(zs[1], phis[1])
     np.testing.assert_array_equal(twin.theta, reset.theta)
+
+
+def test_both_backends_reset_alike() -> None:
+    pytest.importorskip("numba")
+    zs, phis, _ = data(2, 6)
+    banks = []
+    for backend in ("numpy", "compiled"):
+        cfg = RLSPAAConfig(var_w=1e-3, on_divergence="reset", backend=backend)
+        bank = RLSPAABank(2, 12, 9, config=cfg)
+        bank.step(zs[0], phis[0])
+        _overflowing(bank)
+        with pytest.warns(FilterResetWarning, match=r"filters \[1\]"):
+            bank.step(zs[1], phis[1])
+        for t in range(2, 6):
+            bank.step(zs[t], phis[t])
+        banks.append(bank)
+    a, b = banks
+    assert a.n_resets == b.n_resets == 1 and a.k.tolist() == b.k.tolist() == [6, 4]
+    np.testing.assert_allclose(a.theta, b.theta, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-12 * np.abs(a.P).max())
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+@pytest.mark.parametrize("which", ["z", "phi"])
+@pytest.mark.parametrize("value", [1e200, -1e31, np.inf, np.nan])
+@pytest.mark.parametrize("J", [None, 3])
+def test_a_huge_input_is_refused_before_the_step(
+    backend: str, which: str, value: float, J: int | None
+) -> None:
+    if backend == "compiled":
+        pytest.importorskip("numba")
+    zs, phis, _ = data(3, 3)
+    f = RLSPAAFilter(12, 9, J, var_w=1e-3, backend=backend)
+    z, phi = (zs[0], phis[0]) if J else (zs[0][0], phis[0][0])
+    f.step(z, phi)
+    before = f.state_dict()
+    z, phi = z.copy(), phi.copy()
+    (z if which == "z" else phi).flat[-1] = value
+    for call in (f.step, f.update):
+        with pytest.raises(ValueError, match=rf"{which} must be finite"):
+            call(z, phi)
+        for key, val in f.state_dict().items():
+            np.testing.assert_array_equal(val, before[key])
+    if J:  # a huge row of an unobserved filter is ignored, as a NaN row is
+        mask = np.array([True, True, False])
+        if which == "z":
+            z[:2] = zs[1][:2]
+        else:
+            phi[:2] = phis[1][:2]
+        f.step(z, phi, mask)
+        assert f.k.tolist() == [2, 2, 1]
 
 
 @pytest.mark.parametrize("preset", ["default", "paper", "off"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import pickle
 import warnings
 
@@ -116,3 +117,26 @@ def test_compiled_takes_a_step_noise_and_masks_as_numpy_does() -> None:
         b.step(z, phi, R=R)
     np.testing.assert_allclose(b.P, a.P, rtol=1e-10, atol=1e-16)
     np.testing.assert_allclose(b.theta, a.theta, rtol=1e-12, atol=1e-15)
+
+
+def test_the_compiled_step_never_changes_what_it_handed_out() -> None:
+    """The kernel reuses its buffers only once nothing can see them (views, copies)."""
+    pytest.importorskip("numba")
+    g = np.random.default_rng(4)
+    f = RLSPAAFilter(6, 3, var_w=1e-3, backend="compiled")
+    kept = []
+    for _ in range(12):
+        phi = np.append(np.abs(g.normal(size=5)), 1.0)
+        f.step(g.normal(size=3), phi)
+        kept.append([(v, np.array(v)) for v in (f.theta, f.S, f.N, f.x_prior, f.gain_vector)])
+    for views in kept:
+        for view, value in views:
+            np.testing.assert_array_equal(view, value)
+    twin = copy.deepcopy(f)
+    for _ in range(5):
+        phi = np.append(np.abs(g.normal(size=5)), 1.0)
+        z = g.normal(size=3)
+        f.step(z, phi)
+        twin.step(z, phi)
+    np.testing.assert_array_equal(f.theta, twin.theta)
+    np.testing.assert_array_equal(f.P, twin.P)
