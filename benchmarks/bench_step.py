@@ -8,7 +8,12 @@ references the speed goals are measured against, which live here, outside the pa
   RLS gain, theta, the factor N, E with the drift window; information form with a
   Cholesky solve for the default), no validation, no health check; checked equal to ours;
 * ``compiled ..., kernel call``: the compiled kernel called directly on a fixed state
-  (no Python around it).
+  (no Python around it);
+* ``31 joints a frame, ...``: the per-frame work of the ``cmu-body`` whole-body
+  predictor (:class:`~nnrls.predictors.body.BodyRLSPredictor`) at the paper's size (3
+  past frames, 11 inputs, a 40-40 network, 41 features, 9 outputs), through the public
+  API: the features of all 31 joints by one batched forward pass, the bank's step (with
+  the mask the predictor passes) and the forecasts with their covariances; defaults.
 
 Prints the table and the goals, and writes JSON.
 """
@@ -34,13 +39,17 @@ from nnrls.bench import (
     run_step_benchmark,
     write_json,
 )
-from nnrls.filters import RLSPAAConfig, RLSPAAFilter
+from nnrls.features import MLPFeatureMap
+from nnrls.filters import RLSPAABank, RLSPAAConfig, RLSPAAFilter
 from nnrls.filters import rls_paa_kernel as kernel
 
 GOALS = {
     "compiled default": 6.0,
     "compiled default, msee off": 2.5,
+    "31 joints a frame, numpy default": 600.0,
+    "31 joints a frame, compiled default": 200.0,
 }
+JOINTS, N_IN = 31, 11
 
 
 class HandWritten:
@@ -134,6 +143,26 @@ def kernel_only(zs: np.ndarray, phis: np.ndarray, config: RLSPAAConfig) -> Stepp
     return step
 
 
+def body_frame(steps: int, config: RLSPAAConfig) -> Stepper:
+    """One frame of the whole-body predictor, 31 joints (features, step, forecasts)."""
+    g = np.random.default_rng(2)
+    hidden = [(g.normal(size=(N_IN, 40)) * 0.3, np.zeros(40))]
+    hidden.append((g.normal(size=(40, N_FEAT - 1)) * 0.2, np.zeros(N_FEAT - 1)))
+    net = MLPFeatureMap(hidden, (g.normal(size=(N_FEAT - 1, M_OUT)) * 0.1, np.zeros(M_OUT)))
+    bank = RLSPAABank(JOINTS, N_FEAT, M_OUT, theta=net.initial_theta(),
+                      config=config.replace(var_w=VAR_W))  # fmt: skip
+    S = g.normal(size=(steps, JOINTS, N_IN))
+    zs = g.normal(scale=0.1, size=(steps, JOINTS, M_OUT))
+    seen = np.ones(JOINTS, dtype=bool)
+
+    def step(i: int) -> None:
+        phi, off = net.phi(S[i]), net.offset(S[i])  # every joint in one batched call
+        bank.step(zs[i] - off, phi, seen)
+        bank.predict_measurement(phi)
+
+    return step
+
+
 def references(zs: np.ndarray, phis: np.ndarray) -> dict[str, Stepper]:
     """The hand-written steps and the kernel calls."""
     out = {
@@ -147,6 +176,10 @@ def references(zs: np.ndarray, phis: np.ndarray) -> dict[str, Stepper]:
             zs, phis, default.replace(msee="off")
         )
         out["compiled paper, kernel call"] = kernel_only(zs, phis, paper)
+    out["31 joints a frame, numpy default"] = body_frame(len(zs), RLSPAAConfig())
+    if kernel.available():
+        compiled = RLSPAAConfig(backend="compiled")
+        out["31 joints a frame, compiled default"] = body_frame(len(zs), compiled)
     return out
 
 
