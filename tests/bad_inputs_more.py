@@ -54,9 +54,13 @@ def cases(check: Any, net: Any, train: Any) -> list[Any]:
             lambda b: b.step(ok_z, ok_phi, mask=np.ones(2, bool)),
             ("mask",),
         ),
-        "a huge finite z (1e200)": (
+        "a huge finite z (1e200)": (  # refused before the step, as the single filter does
             lambda b: b.step(np.full((3, 2), 1e200), ok_phi),
-            ("health check",),
+            ("z", "magnitude"),
+        ),
+        "a huge finite phi (1e200)": (
+            lambda b: b.step(ok_z, np.full((3, 4), 1e200)),
+            ("phi", "magnitude"),
         ),
         "forecast phi of the wrong shape": (
             lambda b: b.predict_measurement(np.ones((3, 5))),
