@@ -33,6 +33,7 @@ __all__ = [
     "check_range",
     "reject_bool",
     "reject_complex",
+    "reject_non_real",
 ]
 
 
@@ -59,6 +60,22 @@ def reject_complex(name: str, value: Any) -> None:
         return
     if cplx:
         raise TypeError(f"{name} must be real, got complex values")
+
+
+def reject_non_real(name: str, value: Any) -> None:
+    """Raise TypeError if `value` holds complex numbers or booleans (:func:`reject_complex`
+    and :func:`reject_bool` together, for inputs where only real numbers are due).
+
+    Examples
+    --------
+    >>> reject_non_real("phi", [0.5, 1.0])
+    >>> reject_non_real("phi", [True, 1.0])
+    Traceback (most recent call last):
+    ...
+    TypeError: phi must hold numbers, got booleans
+    """
+    reject_complex(name, value)
+    reject_bool(name, value)
 
 
 def reject_bool(name: str, value: Any) -> None:

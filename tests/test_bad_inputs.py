@@ -9,15 +9,8 @@ from tests.bad_inputs import Case, sweep
 
 CASES = sweep()
 
-#: Defects the sweep finds in files this branch does not own (nnrls/filters/rls_paa*.py):
-#: strict, so that the fix there turns them into failures to remove from here.
-KNOWN_DEFECTS = {
-    "bank: step(phi: huge (1e200))": "RLSPAABank (rls_paa.py _inputs/_real) has no magnitude "
-    "check for J filters: 1e200 in phi reaches the step and fails its health check, a message "
-    "that does not name phi",
-    "bank: step(z: booleans)": "RLSPAABank (rls_paa.py _real) takes a boolean z as numbers",
-    "bank: step(phi: booleans)": "RLSPAABank (rls_paa.py _real) takes a boolean phi as numbers",
-}
+#: Known defects (case id: reason), run as strict xfails so that a fix shows; none now.
+KNOWN_DEFECTS: dict[str, str] = {}
 
 
 def _param(case: Case) -> object:

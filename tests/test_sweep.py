@@ -388,12 +388,6 @@ def test_mekf_batch_filter(cell: Any, at: int, which: str) -> None:
         assert np.isfinite(out.xs).all()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="RLSPAABank (rls_paa.py _inputs/_real, not this branch's) checks neither the "
-    "magnitude (1e30 < |z| or |phi|, up to 1e200, reaches the step) nor booleans (taken as "
-    "numbers) for J filters",
-)
 @SWEEP
 @given(cell=CELL, at=st.integers(0, 11), which=st.sampled_from(["z", "phi"]))
 def test_bank_step(cell: Any, at: int, which: str) -> None:

@@ -26,7 +26,7 @@ from .._validation import (
     as_finite_vector,
     check_int,
     check_magnitude,
-    reject_complex,
+    reject_non_real,
 )
 from . import rls_paa_kernel as kernel
 from . import rls_paa_step as step
@@ -56,7 +56,7 @@ def _ready(a: Any, shape: tuple[int, ...]) -> bool:
 
 def _real(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
     """`value` as a float array of `shape` (NaN allowed), or an error naming it."""
-    reject_complex(name, value)
+    reject_non_real(name, value)
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
