@@ -93,8 +93,9 @@ class CostBook:
         text = resources.files("nnrls.evaluation").joinpath("reference_costs.csv").read_text()
         return cls(_parse(text), "reference")
 
-    def seconds(self, quick: bool, s: PlannedStage) -> tuple[float, int, float]:
-        """(task seconds, tasks, longest task) of stage `s`, measured or by rate."""
+    def seconds(self, quick: bool, s: PlannedStage) -> tuple[float, int, float] | None:
+        """(task seconds, tasks, longest task) of stage `s`, measured or by rate (None:
+        nothing measured to go by)."""
         key = (quick, s.lead_set, s.dataset, s.stage, s.cold)
         hit = self.rows.get(key)
         if hit is None and s.stage not in CACHED_STAGES:  # a method costs the same warm
@@ -110,7 +111,7 @@ class CostBook:
             and ls == s.lead_set
         ]  # fmt: skip
         if not rates:
-            return 0.0, 0, 0.0
+            return None
         rate = statistics.median(r[0] for r in rates)
         tasks = int(statistics.median(r[1] for r in rates))
         longest = statistics.median(r[2] for r in rates)
@@ -172,12 +173,19 @@ def estimate_seconds(
     body: Iterable[str] = (),
     book: CostBook | None = None,
 ) -> float:
-    """The wall seconds of a run of the `planned` stages on `jobs` workers."""
+    """The wall seconds of a run of the `planned` stages on `jobs` workers; NaN when a
+    stage that does work has no measured cost to go by (a cached stage of a warm data
+    set that was never measured warm costs nothing: it loads a file)."""
     book = book or CostBook.load()
     body = tuple(body)
     rows = []
     for s in planned:
-        sec, tasks, longest = book.seconds(quick, s)
+        got = book.seconds(quick, s)
+        if got is None:
+            if s.cold or s.stage not in CACHED_STAGES:
+                return float("nan")
+            got = (0.0, 0, 0.0)
+        sec, tasks, longest = got
         stage = s.stage if s.lead_set != "planning" else f"planning {s.stage}"
         rows.append((phase_of(s.dataset, stage, body), sec, tasks, longest))
     return wall_seconds(rows, jobs, book.overhead(quick))
@@ -236,9 +244,9 @@ def record(
 
 
 def format_minutes(seconds: float) -> str:
-    """``"about 40 s"``, ``"about 7 min"``."""
+    """``"about 40 s"``, ``"about 7 min"``; ``"unknown"`` for NaN."""
     if not math.isfinite(seconds):
-        return "unknown"
+        return "unknown (no stage costs measured for a run like this one yet)"
     if seconds < 90:
         return f"about {max(5, round(seconds / 5) * 5)} s"
     return f"about {round(seconds / 60)} min"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -67,12 +68,19 @@ def test_a_recorded_run_is_estimated_from_its_own_costs(
     assert estimate_seconds(planned, quick=True, jobs=2) == pytest.approx(40.0)
     # a data set never measured: the stages' rates per frame, times its frames
     mine = [PlannedStage("mine", "selection", True, 3000)]
-    sec, tasks, longest = book.seconds(True, mine[0])
+    got = book.seconds(True, mine[0])
+    assert got is not None
+    sec, tasks, longest = got
     assert sec == pytest.approx(36.0) and longest == pytest.approx(36.0) and tasks == 1
     # a method costs the same whether the networks were cached or not
-    assert book.seconds(True, PlannedStage("ti", "mix-cv", False, 250))[0] == 3.0
-    # a cached stage never measured warm costs what warm runs of other sets cost: none here
-    assert book.seconds(True, PlannedStage("ti", "selection", False, 1000))[0] == 0.0
+    assert book.seconds(True, PlannedStage("ti", "mix-cv", False, 250)) == (3.0, 1, 3.0)
+    # a cached stage never measured warm: nothing to go by, but it only loads a file
+    warm = PlannedStage("ti", "selection", False, 1000)
+    assert book.seconds(True, warm) is None
+    assert estimate_seconds([warm], quick=True, jobs=2) == pytest.approx(13.0)
+    # a stage that does work and was never measured: the estimate is unknown
+    full = [PlannedStage("ti", "networks", True, 1000)]
+    assert math.isnan(estimate_seconds(full, quick=False, jobs=2))
 
 
 def test_the_shipped_book_is_used_before_anything_is_measured(
@@ -88,4 +96,4 @@ def test_the_shipped_book_is_used_before_anything_is_measured(
 def test_minutes_read_as_a_person_says_them() -> None:
     assert format_minutes(42.0) == "about 40 s"
     assert format_minutes(400.0) == "about 7 min"
-    assert format_minutes(float("nan")) == "unknown"
+    assert format_minutes(float("nan")).startswith("unknown")
