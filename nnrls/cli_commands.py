@@ -293,7 +293,11 @@ def _evaluate(
         "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
         "wall_seconds": round(time.time() - started, 3),
     }
+    from .evaluation.estimate import add_overhead
+
+    t_reports = time.perf_counter()
     paths = write_reports(result, out, figures=figures, manifest=manifest)
+    add_overhead(quick=bool(args.quick), seconds=time.perf_counter() - t_reports)
     print()
     print(format_console(result))
     if result.info:

@@ -41,6 +41,7 @@ __all__ = [
     "CACHED_STAGES",
     "CostBook",
     "PlannedStage",
+    "add_overhead",
     "estimate_seconds",
     "format_minutes",
     "merge_books",
@@ -250,6 +251,22 @@ def format_minutes(seconds: float) -> str:
     if seconds < 90:
         return f"about {max(5, round(seconds / 5) * 5)} s"
     return f"about {round(seconds / 60)} min"
+
+
+def add_overhead(*, quick: bool, seconds: float, path: Path | None = None) -> None:
+    """Add `seconds` of work after the run's stages (``nnrls evaluate`` writing its
+    reports and figures) to the overhead of the last run in this machine's book."""
+    target = path or cache_dir() / "costs.csv"
+    if not target.is_file():
+        return
+    try:
+        rows = _parse(target.read_text())
+        key = (quick, "*", "*", "overhead", True)
+        sec = rows.get(key, (0.0, 1, 0.0, 0))[0] + max(0.0, float(seconds))
+        rows[key] = (sec, 1, sec, 0)
+        _write(target, rows)
+    except (OSError, ValueError, KeyError):
+        return  # the book is a help, never a reason to fail a finished run
 
 
 def merge_books(target: Path, *sources: Path) -> None:

@@ -19,6 +19,7 @@ are the same for any number of jobs and on any scheduler (the step times aside).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -468,7 +469,8 @@ def evaluate(
                 frames[(name, "train")], frames[(name, "test")] = train.n_frames, test.n_frames
         record(out.timings.to_dict("records"), quick=quick, jobs=jobs, wall=out.seconds,
                cold=cold, frames=frames, body=body_names, lead_set=set_name)  # fmt: skip
-        log(f"took {out.seconds:.0f} s (estimated {format_minutes(guess)})")
+        said = format_minutes(guess) if math.isfinite(guess) else "unknown"
+        log(f"took {out.seconds:.0f} s in its stages (estimated {said} for the whole run)")
     return out
 
 
