@@ -89,8 +89,11 @@ def test_a_split_of_trials_that_name_their_group_keeps_each_group_on_one_side() 
         for i in range(24)
     ]
     for seed in range(5):
-        train, test = TrajectorySet(trials, "x").split(0.8, seed=seed)
+        train, test = TrajectorySet(trials, "x").split(0.8, seed=seed, by_group=True)
         g_train = {t.meta["group"] for t in train}
         g_test = {t.meta["group"] for t in test}
         assert g_train and g_test and not g_train & g_test
         assert len(train) + len(test) == 24
+    # without by_group (the built-in sets' own splits), trials are split as before
+    train, test = TrajectorySet(trials, "x").split(0.8, seed=0)
+    assert len(test) == 6 and {t.meta["group"] for t in train} & {t.meta["group"] for t in test}

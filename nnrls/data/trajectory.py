@@ -227,13 +227,19 @@ class TrajectorySet(Sequence[Trajectory]):
         return pd.concat(frames, ignore_index=True)
 
     def split(
-        self, fraction: float = 0.8, *, seed: int | np.random.Generator = 0, stratify: bool = True
+        self,
+        fraction: float = 0.8,
+        *,
+        seed: int | np.random.Generator = 0,
+        stratify: bool = True,
+        by_group: bool = False,
     ) -> tuple[TrajectorySet, TrajectorySet]:
         """Split by trial into (train, test), seeded; never splits a trial, nor a group.
 
-        When trials name their group (``meta["group"]``: a person, a style, a take; the
-        segments of one recording share their take's) and there are two groups or more,
-        whole groups are split: ``round(fraction * G)`` of the G groups go to train, at
+        With `by_group` (as ``nnrls evaluate --data`` splits your trials), when trials
+        name their group (``meta["group"]``: a person, a style, a take; the segments of
+        one recording share their take's) and there are two groups or more, whole groups
+        are split: ``round(fraction * G)`` of the G groups go to train, at
         least one on each side, so the test measures a person or take never seen.
         Otherwise, with `stratify`, each label's trials are split separately:
         ``round(fraction * n)`` go to train, but at least one trial stays on each side
@@ -248,7 +254,7 @@ class TrajectorySet(Sequence[Trajectory]):
         (8, 2, {0: 1, 1: 1})
         >>> people = TrajectorySet([Trajectory(np.zeros((3, 3)), 1, str(i),
         ...                                    meta={"group": f"p{i % 5}"}) for i in range(10)])
-        >>> train, test = people.split(0.8, seed=1)
+        >>> train, test = people.split(0.8, seed=1, by_group=True)
         >>> sorted({t.meta["group"] for t in test}), len(train)
         (['p3'], 8)
         """
@@ -256,7 +262,7 @@ class TrajectorySet(Sequence[Trajectory]):
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         named = [str(tr.meta.get("group") or "") for tr in self._items]
         units = sorted(set(named))
-        if all(named) and len(units) >= 2:
+        if by_group and all(named) and len(units) >= 2:
             k = round(frac * len(units))
             if 0.0 < frac < 1.0:
                 k = min(max(k, 1), len(units) - 1)

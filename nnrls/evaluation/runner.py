@@ -244,7 +244,7 @@ def evaluate(
                             f"data set {name!r} has {len(user[name])} trials; evaluating "
                             "needs at least 3 (trials are split whole into training and test)"
                         )
-                    train, test = user[name].split(0.8, seed=s)
+                    train, test = user[name].split(0.8, seed=s, by_group=True)
                     shared = {trial_group(t) for t in train} & {trial_group(t) for t in test}
                     if shared and s == seed_list[0]:
                         log(f"note: {name}: test trials share {_n(len(shared), 'group')} "

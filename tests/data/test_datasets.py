@@ -141,3 +141,16 @@ def test_load_dataset_entry_point() -> None:
     assert train.label_counts() == {1: 40, 2: 40}
     with pytest.raises(ValueError, match="unknown data set 'mocap'"):
         load_dataset("mocap")
+
+
+@pytest.mark.parametrize(
+    ("name", "n_train", "n_test"),
+    [("kinect", 88, 10), ("cmu", 15, 5), ("cmu-paper", 54, 13), ("tv", 80, 20)],
+)
+def test_the_built_in_splits_stay_as_they_were(
+    data_dir: Path, name: str, n_train: int, n_test: int
+) -> None:
+    """The built-in sets' own splits (seed 0) do not move when the user-data split does
+    (a user's trials are split by group; the built-in sets by their protocols)."""
+    train, test = load_dataset(name, seed=0)
+    assert (len(train), len(test)) == (n_train, n_test)
