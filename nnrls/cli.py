@@ -351,4 +351,8 @@ def _show_warning(
 
 
 if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
+    # ``python -m nnrls.cli``: run the module as imported (nnrls.cli), not this copy,
+    # so that the errors the commands raise are the classes main() catches
+    from nnrls.cli import main as _main
+
+    raise SystemExit(_main())

@@ -203,7 +203,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
     trained = sorted({float(f) for f in meta.get("fps", []) if isinstance(f, (int, float))})
     model_fps = trained[0] if len(trained) == 1 else None
     table = pred.labels
-    ts = read_user_data(args, label_names=table, fps=model_fps).trajectories
+    rec = read_user_data(args, label_names=table, fps=model_fps)
+    ts = rec.trajectories
     rates = sorted({float(t.fps) for t in ts if t.fps})
     off = [r for r in rates if trained and not any(same_rate(r, f) for f in trained)]
     if off:
@@ -215,6 +216,14 @@ def cmd_predict(args: argparse.Namespace) -> int:
         _warn(
             "the model has no label table (an old file): the label names were numbered in "
             "sorted order, which need not be the numbers it was trained with"
+        )
+    unlabeled = args.labels is None and all(Path(f).suffix.lower() != ".csv" for f in rec.files)
+    if table is not None and len(table) >= 2 and unlabeled:
+        used = ", ".join(f"{k} {table.get(k, '')!r}" for k in sorted({int(t.label) for t in ts}))
+        known = ", ".join(repr(v) for v in table.values())
+        _warn(
+            f"{args.data} gives no labels (--labels CSV|PATTERN names them): its trials run "
+            f"as the model's label {used}, of {len(table)} ({known})"
         )
     from .data.windows import lead_ms
 

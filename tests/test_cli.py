@@ -179,3 +179,20 @@ def test_every_option_has_help_text() -> None:
             elif not isinstance(action, argparse._HelpAction) and not action.help:
                 missing.append(f"{name} {'/'.join(action.option_strings) or action.dest}")
     assert not missing, missing
+
+
+@pytest.mark.parametrize("module", ["nnrls", "nnrls.cli"])
+def test_python_dash_m_ends_a_user_error_in_one_line(module: str, tmp_path: Path) -> None:
+    """``python -m nnrls`` and ``python -m nnrls.cli`` handle a user's error as the
+    ``nnrls`` script does: one line, exit status 2, no traceback."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", module, "train", "--data", str(tmp_path / "none.csv"),
+         "--out", str(tmp_path / "m.npz")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "no such data file" in done.stderr

@@ -73,6 +73,12 @@ def test_a_bvh_folder_with_labels_from_the_file_names_trains_and_predicts(
     assert main(["predict", "--model", str(model), "--data", str(folder), "--joint", "Hand_R",
                  "--labels", str(labels), "--out", str(out), "--quiet"]) == 0  # fmt: skip
     assert len(set(pd.read_csv(out).trial)) == 4
+    capsys.readouterr()
+    # without --labels, the model's label the trials run as is said, not left silent
+    assert main(["predict", "--model", str(model), "--data", str(one), "--joint", "Hand_R",
+                 "--out", str(out)]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "gives no labels" in err and "1 'run'" in err, err
 
 
 def test_a_bvh_file_without_joint_names_the_joints(

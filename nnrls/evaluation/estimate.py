@@ -247,7 +247,7 @@ def record(
 def format_minutes(seconds: float) -> str:
     """``"about 40 s"``, ``"about 7 min"``; ``"unknown"`` for NaN."""
     if not math.isfinite(seconds):
-        return "unknown (no stage costs measured for a run like this one yet)"
+        return "unknown"
     if seconds < 90:
         return f"about {max(5, round(seconds / 5) * 5)} s"
     return f"about {round(seconds / 60)} min"

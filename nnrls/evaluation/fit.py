@@ -16,6 +16,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -114,8 +115,11 @@ def fit_method(
     guess = estimate_seconds(planned, quick=quick, jobs=jobs, book=book)
     if log:
         where = "measured on this machine" if book.source != "reference" else "shipped with nnrls"
-        log(f"estimated time: {format_minutes(guess)} ({'cold' if cold else 'cached'} "
-            f"networks, --jobs {jobs}; from stage costs {where})")  # fmt: skip
+        said = format_minutes(guess) if math.isfinite(guess) else "unknown"
+        basis = f"from stage costs {where}" if math.isfinite(guess) else "no stage costs " \
+            "measured for a fit like this yet"  # fmt: skip
+        log(f"estimated time: {said} ({'cold' if cold else 'cached'} networks, "
+            f"--jobs {jobs}; {basis})")  # fmt: skip
     (nets, net_sec), *cands = run_tasks(
         _networks_or_candidates,
         [("paper", (label, train, epochs, seed, dims))]
@@ -164,7 +168,7 @@ def fit_method(
     record(timing, quick=quick, jobs=jobs, wall=wall, cold={label: cold},
            frames={(label, "train"): train.n_frames, (label, "test"): train.n_frames})  # fmt: skip
     if log:
-        log(f"fitted in {wall:.0f} s (estimated {format_minutes(guess)})")
+        log(f"fitted in {wall:.0f} s (estimated: {said})")
     pred.selection = selection  # type: ignore[attr-defined]
     names = train.label_names
     pred.set_labels(

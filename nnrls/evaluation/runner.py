@@ -331,9 +331,11 @@ def evaluate(
         guess = estimate_seconds(planned, quick=quick, jobs=jobs, body=body_names, book=book)
         where = "shipped with nnrls" if book.source == "reference" else "measured on this machine"
         n_cold = sum(cold.values())
-        log(f"estimated time: {format_minutes(guess)} (networks and selections to make for "
-            f"{n_cold} of {_n(len(cold), 'data set')}, {_n(len(planned), 'stage')}, "
-            f"--jobs {jobs}; from stage costs {where})")  # fmt: skip
+        basis = f"from stage costs {where}" if math.isfinite(guess) else "no stage costs " \
+            "measured for a run like this yet"  # fmt: skip
+        log(f"estimated time: {format_minutes(guess) if math.isfinite(guess) else 'unknown'} "
+            f"(networks and selections to make for {n_cold} of {_n(len(cold), 'data set')}, "
+            f"{_n(len(planned), 'stage')}, --jobs {jobs}; {basis})")  # fmt: skip
     net_out = run_tasks(
         _network_or_candidate,
         [("paper", t) for t in net_tasks] + [("candidate", t[3]) for t in cand_tasks],
@@ -469,8 +471,8 @@ def evaluate(
                 frames[(name, "train")], frames[(name, "test")] = train.n_frames, test.n_frames
         record(out.timings.to_dict("records"), quick=quick, jobs=jobs, wall=out.seconds,
                cold=cold, frames=frames, body=body_names, lead_set=set_name)  # fmt: skip
-        said = format_minutes(guess) if math.isfinite(guess) else "unknown"
-        log(f"took {out.seconds:.0f} s in its stages (estimated {said} for the whole run)")
+        log(f"took {out.seconds:.0f} s in its stages (estimated: {format_minutes(guess)} for "
+            "the whole run)")  # fmt: skip
     return out
 
 
