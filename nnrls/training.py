@@ -15,7 +15,6 @@ and offset.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import os
@@ -30,7 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ._validation import FloatArray, check_int, check_range
-from .data.directory import cache_dir
+from .data.directory import cache_dir, code_hash
 from .data.windows import lead_frames
 from .features import MLPFeatureMap
 from .parameterization import (
@@ -312,25 +311,6 @@ def _data_hash(S: FloatArray, X: FloatArray) -> str:
         h.update(str(arr.shape).encode())
         h.update(arr.tobytes())
     return h.hexdigest()
-
-
-#: The modules whose code makes a network: a change to any of them is a new cache key.
-TRAINING_CODE = ("training.py", "parameterization.py", "features.py", "activations.py",
-                 "data/windows.py")  # fmt: skip
-
-
-@functools.cache
-def code_hash(*files: str) -> str:
-    """SHA-256 (16 hex digits) of the source of `files` (paths inside the package; by
-    default :data:`TRAINING_CODE`), so that caches are keyed by the code that made them
-    as well as by configuration and data: a changed training function trains again
-    rather than reusing a stale network."""
-    root = Path(__file__).parent
-    h = hashlib.sha256()
-    for name in files or TRAINING_CODE:
-        h.update(name.encode())
-        h.update((root / name).read_bytes())
-    return h.hexdigest()[:16]
 
 
 def cache_path(

@@ -24,9 +24,8 @@ from typing import Any
 import numpy as np
 
 from ._validation import FloatArray, check_int
-from .data.directory import cache_dir
+from .data.directory import TRAINING_CODE, cache_dir, code_hash
 from .predictors.simlpe import LN_EPS, SiMLPeWeights, dct_matrix
-from .training import TRAINING_CODE, code_hash
 
 try:
     from importlib.metadata import version

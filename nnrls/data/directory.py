@@ -11,6 +11,7 @@ the user cache with pooch, checking the same checksums. Nothing is ever written 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from collections.abc import Iterable
@@ -19,12 +20,14 @@ from functools import lru_cache
 from pathlib import Path
 
 __all__ = [
+    "TRAINING_CODE",
     "DataCorruptError",
     "DataNotFoundError",
     "DownloadError",
     "DownloadReport",
     "RegistryEntry",
     "cache_dir",
+    "code_hash",
     "data_roots",
     "download",
     "download_report",
@@ -257,3 +260,22 @@ def download_report(
         fetched.append(got)
         n_bytes += got.stat().st_size
     return DownloadReport(tuple(present), tuple(fetched), tuple(failed), n_bytes)
+
+
+#: The modules whose code makes a network: a change to any of them is a new cache key.
+TRAINING_CODE = ("training.py", "parameterization.py", "features.py", "activations.py",
+                 "data/windows.py")  # fmt: skip
+
+
+@functools.cache
+def code_hash(*files: str) -> str:
+    """SHA-256 (16 hex digits) of the source of `files` (paths inside the package; by
+    default :data:`TRAINING_CODE`), so that caches are keyed by the code that made them
+    as well as by configuration and data: a changed training function trains again
+    rather than reusing a stale network."""
+    root = Path(__file__).parent.parent
+    h = hashlib.sha256()
+    for name in files or TRAINING_CODE:
+        h.update(name.encode())
+        h.update((root / name).read_bytes())
+    return h.hexdigest()[:16]

@@ -34,7 +34,7 @@ import numpy as np
 from .._validation import FloatArray
 from ..data.bandai import BANDAI_GROUPS, load_bandai_body, split_styles
 from ..data.body import JOINT_GROUPS, BodySet, BodyTrial, load_cmu_body
-from ..data.directory import cache_dir
+from ..data.directory import TRAINING_CODE, cache_dir, code_hash
 from ..data.windows import lead_frames, lead_ms, leads_from_ms
 from ..features import MLPFeatureMap
 from ..gaussian import chi2_quantile, log_pdf_batch
@@ -46,7 +46,7 @@ from ..predictors.body import (
     smooth_body,
 )
 from ..predictors.body_kinematic import BodyConstantVelocity, BodyKalmanCV, BodyZeroVelocity
-from ..training import TRAINING_CODE, __version__, code_hash
+from ..training import __version__
 from .methods import BACKEND
 from .selection import GRID, QUICK_GRID, Adaptation, candidate_config, save_selection
 
@@ -220,10 +220,6 @@ class BodySelection:
         return cls(Adaptation(**d["adaptation"]), tuple(d["scales"]), tuple(d["rows"]))
 
 
-#: The modules whose code makes a whole-body selection (besides the networks').
-BODY_CODE = ("evaluation/body.py", "predictors/body.py")
-
-
 def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: Any) -> Path:
     """The cache file of a whole-body selection (keyed by data, grid and version)."""
     h = hashlib.sha256()
@@ -238,7 +234,8 @@ def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: A
     spec = {"data": h.hexdigest(), "folds": n_folds, "quick": quick, "seed": seed, "by": "take",
             "dims": dkey, "grid": [asdict(a) for a in _grid(quick)],
             "windows": MAX_WINDOWS, "v": __version__,
-            "code": code_hash(*TRAINING_CODE, *BODY_CODE)}  # fmt: skip
+            "code": code_hash(*TRAINING_CODE, "evaluation/body.py",
+                              "predictors/body.py")}  # fmt: skip
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
     return cache_dir() / "selection" / f"{train.name}-{key}.json"
 

@@ -26,11 +26,10 @@ from typing import Any
 import numpy as np
 
 from ..data.body import BodySet
-from ..data.directory import cache_dir
+from ..data.directory import TRAINING_CODE, cache_dir, code_hash
 from ..data.windows import lead_frames
 from ..predictors.body import BodyForecast, BodyPredictor
 from ..predictors.simlpe import SiMLPePredictor, SiMLPeRLSPredictor, SiMLPeWeights, windows
-from ..training import TRAINING_CODE, code_hash
 from ..training_simlpe import SIMLPE_CODE, SiMLPeConfig, __version__, train_simlpe_cached
 from .body import BodySelection, body_folds, cached_body_selection, choose_setting, take_of
 from .methods import BACKEND

@@ -29,10 +29,10 @@ from ..predictors import Predictor
 from ..predictors.labels import fallback_of
 from .estimate import CostBook, PlannedStage, estimate_seconds, format_minutes, record
 from .methods import METHODS, SELECTED, SHARED_FITS, build_method
+from .plan import network_cached
 from .runner import (
     _candidate_task,
     _fit_task,
-    _network_cached,
     _networks_task,
     _selection_task,
     run_tasks,
@@ -104,7 +104,7 @@ def fit_method(
         | (set(PARTNERS) if method in SELECTED else set())
         | ({"kalman-cv"} if method.startswith("particle") else set())
     )
-    cold = not _network_cached((label, train, epochs, seed, dims)) or (
+    cold = not network_cached((label, train, epochs, seed, dims)) or (
         method in SELECTED and cached[1] is None
     )
     stages = ["networks", *(f"fit {f}" for f in wanted), f"build {method}"]

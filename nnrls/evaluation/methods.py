@@ -34,14 +34,9 @@ from ..predictors import (
 )
 from ..predictors.identifier import identifier_network
 from ..training import PAPER_CONFIG, TrainConfig, train_cached
+from .agg_selection import WARM_FRAMES, build_aggregate
 from .online_selection import LAYERS, online_predictor
-from .selection import (
-    ACI_STEP,
-    WARM_FRAMES,
-    Selection,
-    build_aggregate,
-    selected_network_predictor,
-)
+from .selection import ACI_STEP, Selection, selected_network_predictor
 
 __all__ = [
     "ADAPTIVE_NETWORKS",

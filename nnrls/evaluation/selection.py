@@ -19,8 +19,10 @@ trials. Then, on the same folds:
   takes the chosen network, the same network without adaptation and the kinematic
   baselines as experts; its rule (BOA or ML-Poly, neither with a tuning constant) and
   whether its weights are kept from trial to trial (warmed up on training trials) or
-  start afresh at each trial are chosen here too (:data:`AGGREGATIONS`): each runs on
-  every held-out fold (up to :data:`AGG_FRAMES` frames of whole trials), with its
+  start afresh at each trial are chosen here too
+  (:data:`~nnrls.evaluation.agg_selection.AGGREGATIONS`): each runs on
+  every held-out fold (up to
+  :data:`~nnrls.evaluation.agg_selection.AGG_FRAMES` frames of whole trials), with its
   experts fitted on the other folds, and the lowest mean MSEE wins. Its ellipsoids and
   those of ``rls-paa-cv`` are calibrated online by adaptive conformal inference
   (:class:`~nnrls.predictors.ConformalPredictor`, step :data:`ACI_STEP`, level 0.95).
@@ -36,12 +38,11 @@ any feature scale; :math:`g = 0` is the network without adaptation.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import os
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -50,19 +51,26 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..data import TrajectorySet, make_windows, trial_group
-from ..data.directory import cache_dir
+from ..data.directory import TRAINING_CODE, cache_dir, code_hash
 from ..data.windows import Leads, lead_frames
 from ..features import MLPFeatureMap
 from ..gaussian import chi2_quantile, log_pdf_batch
-from ..predictors import AggregatePredictor, KalmanPredictor, Predictor, SemiAdaptivePredictor
+from ..predictors import KalmanPredictor, Predictor, SemiAdaptivePredictor
 from ..predictors.base import TrialResult
 from ..training import (
     PAPER_CONFIG,
-    TRAINING_CODE,
     TrainConfig,
     __version__,
-    code_hash,
     train_cached,
+)
+from .agg_selection import (
+    AGG_FRAMES,
+    AGGREGATIONS,
+    WARM_FRAMES,
+    _aggregation,
+    _select_aggregation,
+    build_aggregate,
+    spread_trials,
 )
 from .online_selection import GUARD, MAX_FRAMES, ONLINE_GRID, QUICK_ONLINE_GRID
 
@@ -92,17 +100,6 @@ CANDIDATES: dict[str, dict[str, Any]] = {
 FORGETTING = ()
 #: The Kalman filters among the aggregation's experts (fitted once per data set).
 PARTNERS = ("kalman-cv", "kalman-ca")
-#: The aggregation settings of ``mix-cv`` the folds choose from: (rule, reset).
-AGGREGATIONS: tuple[tuple[str, str], ...] = (
-    ("boa", "keep"),
-    ("boa", "trial"),
-    ("ml-poly", "keep"),
-    ("ml-poly", "trial"),
-)
-#: Held-out frames per fold the aggregation settings are scored on (quick runs: a third).
-AGG_FRAMES = 3000
-#: Training frames the aggregation is warmed up on when its weights are kept.
-WARM_FRAMES = 3000
 #: Held-out frames per fold every setting is scored on in a quick run (a check).
 QUICK_FRAMES = 1000
 #: Step size gamma of the online (conformal) calibration of the recommended methods.
@@ -293,7 +290,7 @@ class Selection:
     partner: str = "kalman-cv"
     #: the settings of the rows that adapt more layers (:mod:`.online_selection`)
     online: dict[str, dict[str, float]] = field(default_factory=dict)
-    #: the aggregation of ``mix-cv``: its rule and reset (:data:`AGGREGATIONS`)
+    #: the aggregation of ``mix-cv``: its rule and reset (``agg_selection.AGGREGATIONS``)
     aggregation: tuple[str, str] = AGGREGATIONS[0]
 
     def to_json(self) -> str:
@@ -324,48 +321,6 @@ SELECTION_CODE = (
     "predictors/aggregation.py",
     "predictors/semi_adaptive.py",
 )
-
-
-def _aggregation(value: Any) -> tuple[str, str]:
-    """A stored aggregation setting, checked against :data:`AGGREGATIONS`."""
-    pair = (str(value[0]), str(value[1]))
-    if pair not in AGGREGATIONS:
-        raise ValueError(f"unknown aggregation setting {pair!r}")
-    return pair
-
-
-def spread_trials(trials: TrajectorySet, frames: int) -> TrajectorySet:
-    """Whole trials of `trials`, evenly spaced over the set, until `frames` frames."""
-    order = np.linspace(0, len(trials) - 1, len(trials)).astype(int)
-    picked, used = [], 0
-    for i in order[:: max(1, len(order) // 40)]:
-        picked.append(trials[int(i)])
-        used += len(trials[int(i)])
-        if used >= frames:
-            break
-    return TrajectorySet(picked, trials.name)
-
-
-def build_aggregate(
-    experts: Callable[[], list[Predictor]],
-    train: TrajectorySet,
-    setting: tuple[str, str],
-    warm_frames: int = WARM_FRAMES,
-) -> AggregatePredictor:
-    """The aggregation of `experts` (a function making them afresh) with `setting`
-    (rule, reset). With ``reset="keep"`` its weights are warmed up on up to
-    `warm_frames` frames of whole trials of `train` (evenly spaced), so that its first
-    forecasts are not an equal-weight average of experts of which some diverge at long
-    lead times; the experts then start again as fitted and the regret record is
-    cleared. With ``reset="trial"`` every trial starts from equal weights (no warm-up)."""
-    method, reset = setting
-    agg = AggregatePredictor(experts(), method=method, reset=reset)  # type: ignore[arg-type]
-    if reset == "keep":
-        for tr in spread_trials(train, warm_frames):
-            agg.run_trial(tr.positions, tr.label)
-        agg.experts = experts()  # the experts start as fitted, the weights warm
-        agg.clear_regret()
-    return agg
 
 
 def _cache_key(
@@ -505,49 +460,6 @@ def select(
         "aggregate",
         aggregation=aggregation,
     )
-
-
-def _select_aggregation(
-    dataset: str,
-    train: TrajectorySet,
-    folds: list[tuple[list[int], list[int]]],
-    cand: str,
-    fresh: Callable[[int], SemiAdaptivePredictor],
-    fold_nets: dict[tuple[str, int], MLPFeatureMap],
-    kalman: dict[str, KalmanPredictor],
-    quick: bool,
-    rows: list[dict[str, Any]],
-) -> tuple[str, str]:
-    """The aggregation setting of ``mix-cv`` with the lowest mean held-out MSEE over the
-    folds (the experts of each fold fitted on its other folds; the Kalman filters are
-    the data set's, fitted on all training trials). Appends its rows to `rows`."""
-    from ..predictors import ConstantVelocityPredictor, StaticNetworkPredictor
-
-    frames = AGG_FRAMES // 3 if quick else AGG_FRAMES
-    scores: dict[tuple[str, str], list[float]] = {a: [] for a in AGGREGATIONS}
-    for f, (fit_idx, held_idx) in enumerate(folds):
-        fit, held = _subset(train, fit_idx), spread_trials(_subset(train, held_idx), frames)
-        net = fold_nets[(cand, f)]
-        rls = fresh(f)
-        static = StaticNetworkPredictor(net, name="nn-static").fit(fit)
-        cv = ConstantVelocityPredictor(n_past=net.n_past, horizon=net.leads).fit(fit)
-        parts = [rls, static, kalman["kalman-cv"], kalman["kalman-ca"], cv]
-
-        def experts(parts: list[Predictor] = parts) -> list[Predictor]:
-            return [copy.deepcopy(p) for p in parts]
-
-        for setting in AGGREGATIONS:
-            agg = build_aggregate(experts, fit, setting, frames)
-            value = _msee_cm2(_run(agg, held))
-            scores[setting].append(value)
-            rows.append(_row(dataset, f"mix-cv {setting[0]} {setting[1]}", f, "msee_cm2", value))
-    means = {a: float(np.nanmean(v)) if np.isfinite(v).any() else np.inf
-             for a, v in scores.items()}  # fmt: skip
-    best = min(AGGREGATIONS, key=lambda a: (means[a], AGGREGATIONS.index(a)))
-    for r in rows:
-        if r["candidate"].startswith("mix-cv "):
-            r["chosen"] = r["candidate"] == f"mix-cv {best[0]} {best[1]}"
-    return best
 
 
 def _row(

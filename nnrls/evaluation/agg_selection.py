@@ -1,0 +1,116 @@
+"""The aggregation of ``mix-cv`` chosen on the training folds: its rule (BOA or ML-Poly)
+and whether its weights are kept from trial to trial (warmed up on training trials) or
+start equal at each trial (:data:`AGGREGATIONS`), each scored on every held-out fold of
+:func:`~nnrls.evaluation.selection.select` (see :mod:`~nnrls.evaluation.selection`)."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..data import TrajectorySet
+from ..features import MLPFeatureMap
+from ..predictors import AggregatePredictor, KalmanPredictor, Predictor, SemiAdaptivePredictor
+
+__all__ = ["AGGREGATIONS", "AGG_FRAMES", "WARM_FRAMES", "build_aggregate", "spread_trials"]
+
+#: The aggregation settings of ``mix-cv`` the folds choose from: (rule, reset).
+AGGREGATIONS: tuple[tuple[str, str], ...] = (
+    ("boa", "keep"),
+    ("boa", "trial"),
+    ("ml-poly", "keep"),
+    ("ml-poly", "trial"),
+)
+#: Held-out frames per fold the aggregation settings are scored on (quick runs: a third).
+AGG_FRAMES = 3000
+#: Training frames the aggregation is warmed up on when its weights are kept.
+WARM_FRAMES = 3000
+
+
+def _aggregation(value: Any) -> tuple[str, str]:
+    """A stored aggregation setting, checked against :data:`AGGREGATIONS`."""
+    pair = (str(value[0]), str(value[1]))
+    if pair not in AGGREGATIONS:
+        raise ValueError(f"unknown aggregation setting {pair!r}")
+    return pair
+
+
+def spread_trials(trials: TrajectorySet, frames: int) -> TrajectorySet:
+    """Whole trials of `trials`, evenly spaced over the set, until `frames` frames."""
+    order = np.linspace(0, len(trials) - 1, len(trials)).astype(int)
+    picked, used = [], 0
+    for i in order[:: max(1, len(order) // 40)]:
+        picked.append(trials[int(i)])
+        used += len(trials[int(i)])
+        if used >= frames:
+            break
+    return TrajectorySet(picked, trials.name)
+
+
+def build_aggregate(
+    experts: Callable[[], list[Predictor]],
+    train: TrajectorySet,
+    setting: tuple[str, str],
+    warm_frames: int = WARM_FRAMES,
+) -> AggregatePredictor:
+    """The aggregation of `experts` (a function making them afresh) with `setting`
+    (rule, reset). With ``reset="keep"`` its weights are warmed up on up to
+    `warm_frames` frames of whole trials of `train` (evenly spaced), so that its first
+    forecasts are not an equal-weight average of experts of which some diverge at long
+    lead times; the experts then start again as fitted and the regret record is
+    cleared. With ``reset="trial"`` every trial starts from equal weights (no warm-up)."""
+    method, reset = setting
+    agg = AggregatePredictor(experts(), method=method, reset=reset)  # type: ignore[arg-type]
+    if reset == "keep":
+        for tr in spread_trials(train, warm_frames):
+            agg.run_trial(tr.positions, tr.label)
+        agg.experts = experts()  # the experts start as fitted, the weights warm
+        agg.clear_regret()
+    return agg
+
+
+def _select_aggregation(
+    dataset: str,
+    train: TrajectorySet,
+    folds: list[tuple[list[int], list[int]]],
+    cand: str,
+    fresh: Callable[[int], SemiAdaptivePredictor],
+    fold_nets: dict[tuple[str, int], MLPFeatureMap],
+    kalman: dict[str, KalmanPredictor],
+    quick: bool,
+    rows: list[dict[str, Any]],
+) -> tuple[str, str]:
+    """The aggregation setting of ``mix-cv`` with the lowest mean held-out MSEE over the
+    folds (the experts of each fold fitted on its other folds; the Kalman filters are
+    the data set's, fitted on all training trials). Appends its rows to `rows`."""
+    from ..predictors import ConstantVelocityPredictor, StaticNetworkPredictor
+    from .selection import _msee_cm2, _row, _run, _subset
+
+    frames = AGG_FRAMES // 3 if quick else AGG_FRAMES
+    scores: dict[tuple[str, str], list[float]] = {a: [] for a in AGGREGATIONS}
+    for f, (fit_idx, held_idx) in enumerate(folds):
+        fit, held = _subset(train, fit_idx), spread_trials(_subset(train, held_idx), frames)
+        net = fold_nets[(cand, f)]
+        rls = fresh(f)
+        static = StaticNetworkPredictor(net, name="nn-static").fit(fit)
+        cv = ConstantVelocityPredictor(n_past=net.n_past, horizon=net.leads).fit(fit)
+        parts = [rls, static, kalman["kalman-cv"], kalman["kalman-ca"], cv]
+
+        def experts(parts: list[Predictor] = parts) -> list[Predictor]:
+            return [copy.deepcopy(p) for p in parts]
+
+        for setting in AGGREGATIONS:
+            agg = build_aggregate(experts, fit, setting, frames)
+            value = _msee_cm2(_run(agg, held))
+            scores[setting].append(value)
+            rows.append(_row(dataset, f"mix-cv {setting[0]} {setting[1]}", f, "msee_cm2", value))
+    means = {a: float(np.nanmean(v)) if np.isfinite(v).any() else np.inf
+             for a, v in scores.items()}  # fmt: skip
+    best = min(AGGREGATIONS, key=lambda a: (means[a], AGGREGATIONS.index(a)))
+    for r in rows:
+        if r["candidate"].startswith("mix-cv "):
+            r["chosen"] = r["candidate"] == f"mix-cv {best[0]} {best[1]}"
+    return best
