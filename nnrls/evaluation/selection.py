@@ -56,7 +56,7 @@ from ..data.windows import Leads, lead_frames
 from ..features import MLPFeatureMap
 from ..gaussian import chi2_quantile, log_pdf_batch
 from ..predictors import KalmanPredictor, Predictor, SemiAdaptivePredictor
-from ..predictors.base import TrialResult
+from ..predictors.result import TrialResult
 from ..training import (
     PAPER_CONFIG,
     TrainConfig,

@@ -13,7 +13,7 @@ reads back is exported here; the helpers stay in their modules.
 """
 
 from .aggregation import AggregatePredictor, Regret
-from .base import PROTOCOLS, Predictor, Protocol, TrialResult
+from .base import PROTOCOLS, Predictor, Protocol
 from .conformal import ConformalCalibrator, ConformalPredictor
 from .identifier import IdentifierPredictor
 from .kalman import KalmanPredictor
@@ -21,6 +21,7 @@ from .mixture import MixturePredictor
 from .online_nn import MEKFPredictor, OnlineGradientPredictor
 from .particle import ParticlePredictor
 from .persist import load_predictor
+from .result import TrialResult
 from .semi_adaptive import AdaptiveLinearPredictor, SemiAdaptivePredictor
 from .static import ConstantVelocityPredictor, StaticNetworkPredictor, ZeroVelocityPredictor
 

@@ -54,7 +54,6 @@ __all__ = [
     "PROTOCOLS",
     "Predictor",
     "Protocol",
-    "TrialResult",
     "network_dims",
     "residual_covariance",
     "training_windows",
