@@ -27,6 +27,7 @@ from typing import Any, Literal, overload
 import numpy as np
 
 from .._validation import MAX_MAGNITUDE, FloatArray
+from .bvh_text import _is_number
 
 __all__ = ["Bone", "Skeleton", "forward_kinematics", "read_amc", "read_asf"]
 
@@ -291,14 +292,6 @@ def check_amc(
                     f"{path}, line {where[i][name]}, bone {name!r}: {vals.size} values, the "
                     f"skeleton gives it {want} degrees of freedom"
                 )
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 @overload
