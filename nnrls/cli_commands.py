@@ -55,12 +55,18 @@ def _check_cache() -> None:
 
     path = cache_dir()
     if path.exists() and not path.is_dir():
-        raise UsageError(f"the cache folder {path} (NNRLS_CACHE) exists and is not a folder")
+        raise UsageError(
+            f"the cache folder {path} (NNRLS_CACHE) exists and is not a folder: set "
+            "NNRLS_CACHE to a folder"
+        )
     probe = path
     while not probe.exists():
         probe = probe.parent
     if not probe.is_dir():
-        raise UsageError(f"the cache folder {path} (NNRLS_CACHE) lies under a file, {probe}")
+        raise UsageError(
+            f"the cache folder {path} (NNRLS_CACHE) lies under a file, {probe}: set "
+            "NNRLS_CACHE to a folder"
+        )
     try:
         probe_writable(path)
     except OSError as exc:

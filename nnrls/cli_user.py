@@ -121,9 +121,14 @@ def check_output(path: str, option: str) -> Path:
     while not probe.exists():
         probe = probe.parent
     if not probe.is_dir():
-        raise UsageError(f"{option} {path} lies under a file, {probe}")
+        raise UsageError(
+            f"{option} {path} lies under a file, {probe}: give a path in a folder (or "
+            "remove or rename that file)"
+        )
     if not os.access(probe, os.W_OK):
-        raise UsageError(f"{option} {path}: cannot write into {probe}")
+        raise UsageError(
+            f"{option} {path}: cannot write into {probe}; give a path in a folder you can write"
+        )
     return p
 
 
@@ -179,6 +184,11 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
     return 0
 
 
+def _rates(rates: list[float]) -> str:
+    """Frame rates as a user reads them: ``30`` or ``29.97 and 120`` (no float noise)."""
+    return " and ".join(f"{r:.6g}" for r in rates)
+
+
 def _warn(text: str) -> None:
     print(f"nnrls: warning: {text}", file=sys.stderr)
 
@@ -198,7 +208,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     try:
         pred = load_predictor(args.model)
         meta = read_header(args.model).get("meta", {})
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, RuntimeError) as exc:  # RuntimeError: cannot run here
         raise UsageError(str(exc)) from exc
     trained = sorted({float(f) for f in meta.get("fps", []) if isinstance(f, (int, float))})
     model_fps = trained[0] if len(trained) == 1 else None
@@ -209,8 +219,9 @@ def cmd_predict(args: argparse.Namespace) -> int:
     off = [r for r in rates if trained and not any(same_rate(r, f) for f in trained)]
     if off:
         _warn(
-            f"{args.data} is at {off} fps, the model was trained at {trained} fps: its "
-            "forecasts assume the training rate"
+            f"{args.data} is at {_rates(off)} fps, the model was trained at {_rates(trained)} "
+            "fps: its forecasts assume the training rate (resample the recordings, or train "
+            "a model at their rate)"
         )
     if table is None and any(t.label_name for t in ts):
         _warn(

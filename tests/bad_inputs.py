@@ -21,6 +21,7 @@ a failure names its case) and classified:
 from __future__ import annotations
 
 import pickle
+import re
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -90,6 +91,11 @@ def _snapshot(obj: Any) -> bytes:
     return pickle.dumps(obj.state_dict() if hasattr(obj, "state_dict") else obj.__dict__)
 
 
+def _names(name: str, msg: str) -> bool:
+    """Whether `msg` names `name` as a word ("z" in "z must ...", not in "size")."""
+    return re.search(rf"(?<![A-Za-z0-9_]){re.escape(name)}(?![A-Za-z0-9_])", msg) is not None
+
+
 def check(
     area: str,
     case: str,
@@ -124,7 +130,7 @@ def run_check(
             return Outcome(area, case, "unclear", f"refused a valid input: {msg[:120]}")
         if obj is not None and _snapshot(obj) != before:
             return Outcome(area, case, "changed", msg[:160])
-        if not any(n in msg for n in names):
+        if not any(_names(n, msg) for n in names):
             return Outcome(area, case, "unclear", f"{type(exc).__name__}: {msg[:160]}")
         return Outcome(area, case, "clear", msg[:160])
     except Exception as exc:  # any other error type is unclear

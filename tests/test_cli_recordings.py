@@ -171,7 +171,25 @@ def test_a_data_run_records_its_files_and_writes_only_the_tables_that_apply(
         str(csv): hashlib.sha256(csv.read_bytes()).hexdigest()
     }
     assert not (out / "body.csv").exists() and "body.csv" not in manifest["files"]
-    assert "cmu-paper" not in (out / "table1.md").read_text()
+    table = (out / "table1.md").read_text()
+    assert "cmu-paper" not in table and ": paper" not in table  # no empty paper columns
+    assert "Table I columns" not in (out / "table1.tex").read_text()
+
+
+def test_predict_at_another_rate_warns_in_plain_numbers_with_a_remedy(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    csv = csv_file(tmp_path / "d.csv")
+    model = tmp_path / "m.npz"
+    assert main(["train", "--data", str(csv), "--fps", "20", "--method", "kalman-cv",
+                 "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    capsys.readouterr()
+    argv = ["predict", "--model", str(model), "--data", str(csv), "--fps", "30.0000003"]
+    assert main([*argv, "--out", str(tmp_path / "f.csv"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "at 30 fps, the model was trained at 20 fps" in err and "resample" in err, err
+    assert "[" not in err, err  # not a raw list of floats
 
 
 def test_model_files_that_are_damaged_old_or_foreign_are_one_line(
@@ -203,7 +221,7 @@ def test_outputs_under_a_file_fail_before_any_work(
     blocker.write_text("")
     argv = ["train", "--data", str(csv), "--fps", "20", "--out", str(blocker / "m.npz")]
     assert main(argv) == 2
-    one_line_error(capsys, "lies under a file")
+    one_line_error(capsys, "lies under a file", "give a path in a folder")
 
 
 @pytest.mark.parametrize(

@@ -105,10 +105,17 @@ def parse_bvh(text: str, path: Path) -> tuple[list[dict[str, Any]], float, Float
     numbered = [(first + i, ln.split()) for i, ln in enumerate(lines[first - 1 :]) if ln.strip()]
     for i, (at, row) in enumerate(numbered):
         if len(row) != n_ch:
-            raise fail(f"frame {i + 1} has {len(row)} values, the HIERARCHY {n_ch} channels",
-                       at)  # fmt: skip
+            raise fail(
+                f"frame {i + 1} has {len(row)} values, the HIERARCHY {n_ch} channels: each "
+                "line of MOTION must hold one value per channel (a truncated or hand-edited "
+                "file; export it again)",
+                at,
+            )
     if len(numbered) != n_frames:
-        raise ValueError(f"{path}: 'Frames: {n_frames}' but {len(numbered)} frames follow")
+        raise ValueError(
+            f"{path}: 'Frames: {n_frames}' but {len(numbered)} frames follow (a truncated "
+            f"file? set 'Frames:' to {len(numbered)} if the frames present are complete)"
+        )
     rows = [row for _, row in numbered]
     cell: tuple[int, int] | None
     try:

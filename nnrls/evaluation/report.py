@@ -67,12 +67,14 @@ def table1(result: EvaluationResult, protocol: str = "causal") -> pd.DataFrame:
     """Rows data sets; for each of the paper's columns, ours and the paper's; then the rest."""
     ours = msee_table(result.results, protocol)
     cols: dict[str, pd.Series] = {}
+    paper_sets = [d for d in ours.index if d in PAPER_TABLE1]  # no paper columns without
     for paper_col, method in PAPER_COLUMNS.items():
         if method in ours.columns:
             cols[f"{paper_col}: ours ({method})"] = ours[method]
-        cols[f"{paper_col}: paper"] = pd.Series(
-            {d: PAPER_TABLE1.get(d, {}).get(paper_col, float("nan")) for d in ours.index}
-        )
+        if paper_sets:
+            cols[f"{paper_col}: paper"] = pd.Series(
+                {d: PAPER_TABLE1.get(d, {}).get(paper_col, float("nan")) for d in ours.index}
+            )
     for method in ours.columns:
         if method not in PAPER_COLUMNS.values():
             cols[method] = ours[method]
@@ -120,9 +122,12 @@ def table1_latex(t1: pd.DataFrame, width: int = 8) -> str:
     out = []
     for i, cols in enumerate(chunks):
         first = i == 0
+        with_paper = any(": paper" in str(c) for c in cols)
         caption = (
             "MSEE (cm$^2$) on held-out trials, causal protocol: the paper's Table I "
             "columns, ours beside the paper's."
+            if first and with_paper
+            else "MSEE (cm$^2$) on held-out trials, causal protocol."
             if first
             else f"MSEE (cm$^2$) of the other methods, causal protocol (part {i})."
         )
@@ -170,13 +175,15 @@ def format_console(result: EvaluationResult) -> str:
         ref = PAPER_TABLE1.get(ds, {}).get(paper or "")
         return f"{text} ({ref:.2f})" if ref is not None else text
 
-    head = ["dataset", "rls-paa (paper)", "identifier (paper)", "nn-static (paper)"]
+    paper = any(ds in PAPER_TABLE1 for ds in ours.index)  # else no "(paper)" anywhere
+    shown = [(m, p) for m, p in (("rls-paa", "RLS-PAA"), ("identifier", "ID"),
+             ("nn-static", "NN w/o (RLS net)")) if paper or m in ours.columns]  # fmt: skip
+    head = ["dataset"] + [f"{m} (paper)" if paper else m for m, _ in shown]
     head += [m for m in RECOMMENDED if m in ours.columns] + ["best baseline"]
     rows = []
     for ds in ours.index:
         best = _best_baseline(result.results, str(ds))
-        row = [str(ds), cell(ds, "rls-paa", "RLS-PAA"), cell(ds, "identifier", "ID"),
-               cell(ds, "nn-static", "NN w/o (RLS net)")]  # fmt: skip
+        row = [str(ds)] + [cell(ds, m, p) for m, p in shown]
         row += [cell(ds, m) for m in RECOMMENDED if m in ours.columns]
         row.append(f"{cell(ds, best)} {best}" if best else "-")
         rows.append(row)
@@ -185,7 +192,10 @@ def format_console(result: EvaluationResult) -> str:
     lines = []
     if result.quick:
         lines.append("Quick run: a few trials and 5 epochs; these are not the paper's numbers.")
-    lines.append("MSEE (cm^2) on held-out trials, causal protocol; the paper's in parentheses.")
+    lines.append(
+        "MSEE (cm^2) on held-out trials, causal protocol"
+        + ("; the paper's in parentheses." if paper else " (no data set of the paper's).")
+    )
     lines += [fmt.format(*head).rstrip(), fmt.format(*["-" * w for w in widths])]
     lines += [fmt.format(*r).rstrip() for r in rows]
     lines.append("Every method and protocol: table1.md, horizons.csv, results.csv.")
@@ -231,11 +241,17 @@ def format_table1(result: EvaluationResult) -> str:
         lines.append(
             "**Quick run: a few trials and 5 epochs; these are not the paper's numbers.**\n"
         )
+    t1 = table1(result)
     lines.append(
-        "MSEE (cm^2) on held-out trials, causal protocol; the paper's numbers beside ours."
+        "MSEE (cm^2) on held-out trials, causal protocol"
+        + (
+            "; the paper's numbers beside ours."
+            if any(": paper" in str(c) for c in t1.columns)
+            else " (no data set of the paper's, so none of its numbers)."
+        )
     )
     lines.append("")
-    lines.append(_markdown(table1(result)))
+    lines.append(_markdown(t1))
     if len(result.seeds) > 1:
         sel = result.results
         sel = sel[

@@ -257,7 +257,11 @@ def _check_runs(pred: Predictor, p: Path) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = twin.run_trial(path, label)
-    except Exception as exc:  # any failure means a file whose parts do not fit
+    except (OSError, ImportError, MemoryError) as exc:  # the machine's, not the file's
+        raise RuntimeError(_not_runnable(p, exc)) from exc
+    except Exception as exc:  # any other failure means a file whose parts do not fit
+        if type(exc).__module__.split(".")[0] == "numba":  # the compiler or its cache
+            raise RuntimeError(_not_runnable(p, exc)) from exc
         raise ValueError(
             f"{p} holds a predictor that cannot forecast ({type(exc).__name__}: {exc}); "
             "the file is damaged or was edited"
@@ -265,6 +269,14 @@ def _check_runs(pred: Predictor, p: Path) -> None:
     ok = res.means.shape[1:] == (3 * M,) and res.covs.shape[1:] == (3 * M, 3 * M)
     if not ok or len(res) == 0 or not np.isfinite(res.means).all():
         raise ValueError(f"{p} holds a predictor whose forecasts are not valid")
+
+
+def _not_runnable(p: Path, exc: BaseException) -> str:
+    return (
+        f"{p} was read, but this installation could not run its predictor "
+        f"({type(exc).__name__}: {exc}); the file is not at fault. If the compiled backend "
+        "failed, set NUMBA_CACHE_DIR to a folder you can write"
+    )
 
 
 def _load_pickle(p: Path, header: dict[str, Any], allow_pickle: bool) -> Predictor:

@@ -182,6 +182,22 @@ def test_parts_that_do_not_fit_together_are_refused(tmp_path: Path) -> None:
         load_predictor(path)
 
 
+@pytest.mark.parametrize("failure", ["oserror", "numba"])
+def test_a_machine_that_cannot_run_a_sound_file_is_not_told_the_file_is_damaged(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, failure: str
+) -> None:
+    path = rls().save(tmp_path / "m.npz")
+    numba_error = type("NumbaError", (Exception,), {"__module__": "numba.core.errors"})
+
+    def fail(*args: Any, **kwargs: Any) -> Any:  # as a compiler cache that cannot be written
+        raise OSError("no locator available") if failure == "oserror" else numba_error("cache")
+
+    monkeypatch.setattr(SemiAdaptivePredictor, "run_trial", fail)
+    with pytest.raises(RuntimeError, match="the file is not at fault") as info:
+        load_predictor(path)
+    assert "damaged" not in str(info.value) and "NUMBA_CACHE_DIR" in str(info.value)
+
+
 def old_pickle_file(pred: Predictor, path: Path) -> Path:
     """A model file as nnrls wrote it before format 2 (a pickle in a zip)."""
     payload = pickle.dumps(pred)
