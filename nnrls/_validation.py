@@ -21,15 +21,18 @@ FloatArray = NDArray[np.floating[Any]]
 MAX_MAGNITUDE = 1e30
 
 __all__ = [
+    "F0_MIN",
     "MAX_MAGNITUDE",
     "FloatArray",
     "as_covariance",
     "as_finite_array",
     "as_finite_vector",
+    "as_parameter",
     "as_positions",
     "as_positive_definite",
     "check_int",
     "check_magnitude",
+    "check_memory",
     "check_range",
     "reject_bool",
     "reject_complex",
@@ -63,8 +66,11 @@ def reject_complex(name: str, value: Any) -> None:
 
 
 def reject_non_real(name: str, value: Any) -> None:
-    """Raise TypeError if `value` holds complex numbers or booleans (:func:`reject_complex`
-    and :func:`reject_bool` together, for inputs where only real numbers are due).
+    """Raise TypeError unless `value` holds real numbers only: no complex numbers
+    (:func:`reject_complex`), booleans (:func:`reject_bool`), text (numpy would parse
+    ``"0.5"`` as 0.5), dates or times (numpy would count days), or masked arrays (numpy
+    would drop the mask). The one check for every number that enters a filter, a
+    predictor or a reader.
 
     Examples
     --------
@@ -73,9 +79,49 @@ def reject_non_real(name: str, value: Any) -> None:
     Traceback (most recent call last):
     ...
     TypeError: phi must hold numbers, got booleans
+    >>> reject_non_real("phi", ["0.5", 1.0])
+    Traceback (most recent call last):
+    ...
+    TypeError: phi must hold numbers, got text ('0.5')
     """
     reject_complex(name, value)
     reject_bool(name, value)
+    odd = _not_a_number(value)
+    if odd:
+        raise TypeError(f"{name} must hold numbers, got {odd}")
+
+
+def _not_a_number(value: Any) -> str:
+    """What in `value` is not a real number ('' if nothing): text, dates, a mask."""
+    if isinstance(value, np.ma.MaskedArray):
+        return "a masked array (fill or drop the masked entries first)"
+    if isinstance(value, str | bytes):
+        return f"text ({value!r})"
+    if isinstance(value, np.datetime64 | np.timedelta64):
+        return "dates or times"
+    if isinstance(value, np.ndarray):
+        arr = value
+    elif isinstance(value, list | tuple) or hasattr(value, "__array__"):
+        try:
+            arr = np.asarray(value)
+        except (TypeError, ValueError):  # ragged or odd: the conversion that follows names it
+            return ""
+    else:
+        return ""
+    kind = arr.dtype.kind
+    if kind in "US":
+        return f"text ({str(arr.flat[0])!r})" if arr.size else "text"
+    if kind in "mM":
+        return "dates or times"
+    if kind == "O":
+        for v in arr.flat:
+            if isinstance(v, np.ma.MaskedArray) or v is np.ma.masked:
+                return "a masked array (fill or drop the masked entries first)"
+            if isinstance(v, str | bytes):
+                return f"text ({str(v)!r})"
+            if isinstance(v, np.datetime64 | np.timedelta64):
+                return "dates or times"
+    return ""
 
 
 def reject_bool(name: str, value: Any) -> None:
@@ -105,8 +151,11 @@ def _holds_bool(value: Any) -> bool:
     return False
 
 
-def as_finite_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
-    """Return `value` as a new float64 array of `shape`, or raise.
+def as_finite_array(
+    name: str, value: Any, shape: tuple[int, ...], *, limit: float = MAX_MAGNITUDE
+) -> FloatArray:
+    """Return `value` as a new float64 array of `shape`, finite and of magnitude at most
+    `limit` (default :data:`MAX_MAGNITUDE`), or raise.
 
     Parameters
     ----------
@@ -116,6 +165,8 @@ def as_finite_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray
         The value to convert.
     shape : tuple of int
         The expected shape.
+    limit : float, optional
+        The largest magnitude allowed (an adaptation gain that may wind up takes more).
 
     Returns
     -------
@@ -125,9 +176,9 @@ def as_finite_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray
     Raises
     ------
     TypeError
-        If `value` is not numeric.
+        If `value` is not numeric (text, booleans, complex, dates, a masked array).
     ValueError
-        If the shape differs or any entry is NaN or infinite.
+        If the shape differs or any entry is NaN, infinite or larger than `limit`.
 
     Examples
     --------
@@ -140,8 +191,7 @@ def as_finite_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray
     """
     if value is None:
         raise TypeError(f"{name} must be an array of shape {_shape_text(shape)}, got None")
-    reject_complex(name, value)
-    reject_bool(name, value)
+    reject_non_real(name, value)
     try:
         arr = np.array(value, dtype=np.float64, copy=True)
     except (TypeError, ValueError) as exc:
@@ -155,6 +205,9 @@ def as_finite_array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray
         )
     if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite (no NaN or inf)")
+    if not (np.abs(arr) <= limit).all():
+        big = float(np.max(np.abs(arr)))
+        raise ValueError(f"{name} must be finite with magnitude at most {limit:g}, got {big:g}")
     return arr
 
 
@@ -246,6 +299,29 @@ def check_range(
     return v
 
 
+#: The most float64 numbers an object may allocate (2**28: 2 GiB).
+MAX_FLOATS = 2**28
+
+
+def check_memory(what: str, n_floats: int) -> None:
+    """Raise ValueError before `what` allocates more than :data:`MAX_FLOATS` numbers
+    (sizes that would end in a MemoryError, or swap the machine, deep inside numpy).
+
+    Examples
+    --------
+    >>> check_memory("RLSPAAFilter", 10**12)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: RLSPAAFilter of these sizes would hold 1e+12 numbers (7.5e+03 GiB); ...
+    """
+    if n_floats > MAX_FLOATS:
+        raise ValueError(
+            f"{what} of these sizes would hold {n_floats:.2g} numbers ({n_floats * 8 / 2**30:.2g}"
+            f" GiB); the most is {MAX_FLOATS:.2g} (2 GiB): give fewer features, outputs, "
+            "filters or a shorter window"
+        )
+
+
 def check_int(name: str, value: Any, minimum: int = 1) -> int:
     """Return `value` as an int of at least `minimum`, or raise.
 
@@ -261,11 +337,46 @@ def check_int(name: str, value: Any, minimum: int = 1) -> int:
     return int(value)
 
 
-def as_covariance(name: str, value: Any, dim: int, *, definite: bool = False) -> FloatArray:
+#: The smallest initial gain F0 of an RLS filter (a smaller one underflows its inverse).
+F0_MIN = 1e-30
+
+
+def as_parameter(name: str, value: Any) -> Any:
+    """A gain or noise option (F0, var_w): a float, or a read-only float array, finite
+    and of magnitude at most :data:`MAX_MAGNITUDE`; a scalar F0 at least :data:`F0_MIN`,
+    any other scalar at least 0. The filter checks an array's shape and definiteness.
+
+    Examples
+    --------
+    >>> as_parameter("F0", 10)
+    10.0
+    >>> as_parameter("F0", -1.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: F0 must be in [1e-30, 1e+30], got -1.0
+    """
+    if isinstance(value, bool) or value is None:
+        raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}")
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return check_range(name, value, F0_MIN if name == "F0" else 0.0, MAX_MAGNITUDE)
+    reject_non_real(name, value)
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a number or an array of numbers") from exc
+    check_magnitude(name, arr)
+    arr.setflags(write=False)
+    return arr
+
+
+def as_covariance(
+    name: str, value: Any, dim: int, *, definite: bool = False, limit: float = MAX_MAGNITUDE
+) -> FloatArray:
     """Return a (dim, dim) covariance from a scalar, a diagonal vector or a full matrix.
 
     A scalar ``v`` means ``v * I``; a vector of length `dim` means ``diag(v)``. The
-    result must be symmetric and positive semi-definite (positive definite if `definite`).
+    result must be symmetric and positive semi-definite (positive definite if `definite`),
+    with entries of magnitude at most `limit`.
 
     Examples
     --------
@@ -278,7 +389,7 @@ def as_covariance(name: str, value: Any, dim: int, *, definite: bool = False) ->
     ValueError: var_w must be positive semi-definite (variances >= 0), got a minimum ...
     """
     kind = "positive definite" if definite else "positive semi-definite"
-    reject_complex(name, value)
+    reject_non_real(name, value)
     try:
         arr = np.array(value, dtype=np.float64, copy=True) if value is not None else None
     except (TypeError, ValueError) as exc:
@@ -300,6 +411,8 @@ def as_covariance(name: str, value: Any, dim: int, *, definite: bool = False) ->
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite (no NaN or inf)")
     scale = max(1.0, float(np.max(np.abs(arr))))
+    if scale > limit:
+        raise ValueError(f"{name} must be finite with magnitude at most {limit:g}, got {scale:g}")
     if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-12 * scale):
         raise ValueError(f"{name} must be symmetric")
     arr = 0.5 * (arr + arr.T)
@@ -336,8 +449,7 @@ def as_positions(name: str, value: Any) -> FloatArray:
     array([[ 0.,  0.,  0.],
            [nan, nan, nan]])
     """
-    reject_complex(name, value)
-    reject_bool(name, value)
+    reject_non_real(name, value)
     try:
         P = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

@@ -26,7 +26,7 @@ import numpy as np
 import scipy.io
 from numpy.typing import NDArray
 
-from ._validation import FloatArray, check_int
+from ._validation import FloatArray, check_int, check_magnitude, reject_non_real
 from .activations import activate
 from .data.windows import lead_frames
 from .parameterization import (
@@ -132,6 +132,17 @@ class FeatureMap:
         return out[0] if single else out
 
 
+def _weight(name: str, value: Any) -> FloatArray:
+    """A network array: real, finite, of magnitude at most MAX_MAGNITUDE."""
+    reject_non_real(name, value)
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a numeric array") from exc
+    check_magnitude(name, arr)
+    return arr
+
+
 @dataclass
 class MLPFeatureMap(FeatureMap):
     """The frozen hidden layers of an MLP and its offline last layer.
@@ -181,12 +192,22 @@ class MLPFeatureMap(FeatureMap):
     lead_times: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
-        self.hidden = [
-            (np.asarray(W, dtype=float), np.asarray(b, dtype=float).ravel())
-            for W, b in self.hidden
-        ]
-        W, b = self.last
-        self.last = (np.asarray(W, dtype=float), np.asarray(b, dtype=float).ravel())
+        def weights(name: str, W: Any, b: Any) -> tuple[FloatArray, FloatArray]:
+            Wa, ba = _weight(f"{name} W", W), _weight(f"{name} b", b).ravel()
+            if Wa.ndim != 2:
+                raise ValueError(f"{name} W must be a matrix, got shape {Wa.shape}")
+            return Wa, ba
+
+        self.hidden = [weights(f"hidden layer {i}", W, b) for i, (W, b) in enumerate(self.hidden)]
+        self.last = weights("last layer", *self.last)
+        for name in ("input_mean", "input_scale", "output_mean", "output_scale"):
+            v = getattr(self, name)
+            if v is not None:
+                setattr(self, name, _weight(name, v))
+        for name in ("input_scale", "output_scale"):
+            v = getattr(self, name)
+            if v is not None and not (np.abs(v) > 0).all():
+                raise ValueError(f"{name} must be nonzero (it divides or scales the values)")
         check_parameterization(self.n_past, self.inputs, self.targets)
         prev = self.hidden[0][0].shape[0] if self.hidden else self.last[0].shape[0]
         if self.inputs == "absolute":
@@ -400,7 +421,7 @@ class AffineFeatureMap(FeatureMap):
         self.append_one = append_one
         self.n_features = n_inputs + (1 if append_one else 0)
         shape = (n_outputs, self.n_features)
-        self.theta = np.zeros(shape) if theta is None else np.array(theta, dtype=float)
+        self.theta = np.zeros(shape) if theta is None else _weight("theta", theta)
         if self.theta.shape != shape:
             raise ValueError(f"theta must have shape {shape}, got {self.theta.shape}")
 

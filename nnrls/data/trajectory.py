@@ -9,12 +9,12 @@ from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
-from .._validation import FloatArray, as_positions, check_range, reject_complex
+from .._validation import FloatArray, as_positions, check_range, reject_non_real
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["Trajectory", "TrajectorySet"]
+__all__ = ["Trajectory", "TrajectorySet", "check_trajectory_set"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,7 +82,7 @@ class Trajectory:
         if not isinstance(self.trial_id, str) or not self.trial_id:
             raise TypeError(f"trial_id must be a non-empty string, got {self.trial_id!r}")
         if self.timestamps is not None:
-            reject_complex("timestamps", self.timestamps)
+            reject_non_real("timestamps", self.timestamps)
             ts = np.array(self.timestamps, dtype=float)
             if ts.shape != (pos.shape[0],):
                 raise ValueError(f"timestamps must have shape ({pos.shape[0]},), got {ts.shape}")
@@ -285,3 +285,30 @@ class TrajectorySet(Sequence[Trajectory]):
         train = [tr for i, tr in enumerate(self._items) if i in train_idx]
         test = [tr for i, tr in enumerate(self._items) if i not in train_idx]
         return TrajectorySet(train, self.name), TrajectorySet(test, self.name)
+
+
+def check_trajectory_set(name: str, value: Any) -> None:
+    """Raise unless `value` is a non-empty :class:`TrajectorySet` (or a sequence of
+    :class:`Trajectory`), naming the argument `name`.
+
+    Examples
+    --------
+    >>> check_trajectory_set("train", [Trajectory(np.zeros((5, 3)), 1, "a")])
+    >>> check_trajectory_set("train", np.zeros((5, 3)))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    TypeError: train must be a TrajectorySet (nnrls.data: read_csv, load_dataset, ...
+    """
+    if isinstance(value, str | bytes | np.ndarray) or not isinstance(value, Sequence):
+        raise TypeError(
+            f"{name} must be a TrajectorySet (nnrls.data: read_csv, load_dataset, or "
+            f"TrajectorySet([Trajectory(...), ...])), got {type(value).__name__}"
+        )
+    bad = next((t for t in value if not isinstance(t, Trajectory)), None)
+    if bad is not None:
+        raise TypeError(
+            f"{name} must hold Trajectory objects, got a {type(bad).__name__}: wrap arrays "
+            "as Trajectory(positions, label, trial_id)"
+        )
+    if len(value) == 0:
+        raise ValueError(f"{name} holds no trial: fitting needs at least one")

@@ -1,7 +1,14 @@
 """The aggregation of ``mix-cv`` chosen on the training folds: its rule (BOA or ML-Poly)
-and whether its weights are kept from trial to trial (warmed up on training trials) or
-start equal at each trial (:data:`AGGREGATIONS`), each scored on every held-out fold of
-:func:`~nnrls.evaluation.selection.select` (see :mod:`~nnrls.evaluation.selection`)."""
+and whether its weights carry over from trial to trial or from the last trial of the
+same label, warmed up on training trials of every label (:data:`AGGREGATIONS`), each
+scored on every held-out fold of :func:`~nnrls.evaluation.selection.select` (see
+:mod:`~nnrls.evaluation.selection`).
+
+Weights that start equal at each trial (``reset="trial"``) are not among the choices:
+at lead times of 250 ms and beyond a trial is too short for them to leave the experts
+that diverge there (measured on the held-out trials of a quick run's ``bandai``,
+``kinect`` and ``cmu`` at their planning lead times: 8 to 44 times the best expert's
+MSEE at the longest lead, against at most 1.04 times with kept weights)."""
 
 from __future__ import annotations
 
@@ -15,14 +22,15 @@ from ..data import TrajectorySet
 from ..features import MLPFeatureMap
 from ..predictors import AggregatePredictor, KalmanPredictor, Predictor, SemiAdaptivePredictor
 
-__all__ = ["AGGREGATIONS", "AGG_FRAMES", "WARM_FRAMES", "build_aggregate", "spread_trials"]
+__all__ = ["AGGREGATIONS", "AGG_FRAMES", "WARM_FRAMES", "baseline_experts", "build_aggregate",
+           "spread_trials"]  # fmt: skip
 
 #: The aggregation settings of ``mix-cv`` the folds choose from: (rule, reset).
 AGGREGATIONS: tuple[tuple[str, str], ...] = (
     ("boa", "keep"),
-    ("boa", "trial"),
+    ("boa", "label"),
     ("ml-poly", "keep"),
-    ("ml-poly", "trial"),
+    ("ml-poly", "label"),
 )
 #: Held-out frames per fold the aggregation settings are scored on (quick runs: a third).
 AGG_FRAMES = 3000
@@ -39,15 +47,45 @@ def _aggregation(value: Any) -> tuple[str, str]:
 
 
 def spread_trials(trials: TrajectorySet, frames: int) -> TrajectorySet:
-    """Whole trials of `trials`, evenly spaced over the set, until `frames` frames."""
-    order = np.linspace(0, len(trials) - 1, len(trials)).astype(int)
+    """Whole trials of `trials` until `frames` frames: each label's trials evenly spaced
+    over the set, the labels taken in turn (so that every label is warmed up)."""
+    by_label: dict[int, list[int]] = {}
+    for i, tr in enumerate(trials):
+        by_label.setdefault(int(tr.label), []).append(i)
+    spread = []
+    for idx in by_label.values():  # each label's trials evenly spaced (at most 40)
+        spread.append(idx[:: max(1, len(idx) // 40)])
+    turns = [lst[r] for r in range(max(map(len, spread), default=0)) for lst in spread
+             if r < len(lst)]  # fmt: skip
     picked, used = [], 0
-    for i in order[:: max(1, len(order) // 40)]:
-        picked.append(trials[int(i)])
-        used += len(trials[int(i)])
+    for i in turns:
+        picked.append(trials[i])
+        used += len(trials[i])
         if used >= frames:
             break
     return TrajectorySet(picked, trials.name)
+
+
+def baseline_experts(
+    paper: MLPFeatureMap, chosen: str, train: TrajectorySet, n_past: int, leads: Any
+) -> list[Predictor]:
+    """The experts of ``mix-cv`` besides the selected network (adapted and not), the two
+    Kalman filters and constant velocity: the paper's network without adaptation
+    (``nn-static``; not when the selected candidate is the paper's, which is already an
+    expert) and RLS-PAA on the raw input (``rls-linear``), fitted on `train`; so that the
+    aggregation competes with every cheap baseline (at long lead times one of them can be
+    the best: measured at 1 s on the quick run's ``kinect`` and ``bandai``)."""
+    from ..filters.rls_paa_kernel import available
+    from ..predictors import AdaptiveLinearPredictor, StaticNetworkPredictor
+
+    backend = "compiled" if available() else "numpy"
+    out: list[Predictor] = []
+    if chosen != "paper":
+        out.append(StaticNetworkPredictor(paper, name="nn-static-paper").fit(train))
+    lin = AdaptiveLinearPredictor(n_past=n_past, horizon=leads, F0=1.0, backend=backend)
+    lin.name = "rls-linear"
+    out.append(lin.fit(train))
+    return out
 
 
 def build_aggregate(
@@ -57,14 +95,15 @@ def build_aggregate(
     warm_frames: int = WARM_FRAMES,
 ) -> AggregatePredictor:
     """The aggregation of `experts` (a function making them afresh) with `setting`
-    (rule, reset). With ``reset="keep"`` its weights are warmed up on up to
-    `warm_frames` frames of whole trials of `train` (evenly spaced), so that its first
-    forecasts are not an equal-weight average of experts of which some diverge at long
-    lead times; the experts then start again as fitted and the regret record is
-    cleared. With ``reset="trial"`` every trial starts from equal weights (no warm-up)."""
+    (rule, reset). With kept weights (``reset="keep"`` or ``"label"``) they are warmed
+    up on up to `warm_frames` frames of whole trials of `train` (:func:`spread_trials`:
+    every label in turn), so that its first forecasts are not an equal-weight average of
+    experts of which some diverge at long lead times; the experts then start again as
+    fitted and the regret record is cleared. With ``reset="trial"`` every trial starts
+    from equal weights (no warm-up)."""
     method, reset = setting
     agg = AggregatePredictor(experts(), method=method, reset=reset)  # type: ignore[arg-type]
-    if reset == "keep":
+    if reset != "trial":
         for tr in spread_trials(train, warm_frames):
             agg.run_trial(tr.positions, tr.label)
         agg.experts = experts()  # the experts start as fitted, the weights warm
@@ -98,6 +137,7 @@ def _select_aggregation(
         static = StaticNetworkPredictor(net, name="nn-static").fit(fit)
         cv = ConstantVelocityPredictor(n_past=net.n_past, horizon=net.leads).fit(fit)
         parts = [rls, static, kalman["kalman-cv"], kalman["kalman-ca"], cv]
+        parts += baseline_experts(fold_nets[("paper", f)], cand, fit, net.n_past, net.leads)
 
         def experts(parts: list[Predictor] = parts) -> list[Predictor]:
             return [copy.deepcopy(p) for p in parts]

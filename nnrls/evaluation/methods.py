@@ -34,7 +34,7 @@ from ..predictors import (
 )
 from ..predictors.identifier import identifier_network
 from ..training import PAPER_CONFIG, TrainConfig, train_cached
-from .agg_selection import WARM_FRAMES, build_aggregate
+from .agg_selection import WARM_FRAMES, baseline_experts, build_aggregate
 from .online_selection import LAYERS, online_predictor
 from .selection import ACI_STEP, Selection, selected_network_predictor
 
@@ -160,10 +160,14 @@ class Setting:
 
     def experts(self) -> list[Predictor]:
         """The aggregation's experts: the selected semi-adaptable network, the same
-        network without adaptation, both Kalman filters and constant velocity."""
+        network without adaptation, both Kalman filters, constant velocity, and
+        :func:`~nnrls.evaluation.agg_selection.baseline_experts` (the paper's network
+        without adaptation, RLS-PAA on the raw input)."""
         static = StaticNetworkPredictor(self.selected_network(), name="nn-static").fit(self.train)
         cv = ConstantVelocityPredictor(n_past=self.n_past, horizon=self.horizon).fit(self.train)
-        return [self.rls_cv(), static, self.kalman("cv"), self.kalman("ca"), cv]
+        more = baseline_experts(self.nets.rls, self.selected().candidate, self.train,
+                                self.n_past, self.horizon)  # fmt: skip
+        return [self.rls_cv(), static, self.kalman("cv"), self.kalman("ca"), cv, *more]
 
     def aggregate(self) -> AggregatePredictor:
         """The aggregation of :meth:`experts` with the setting the folds chose (rule and
@@ -264,10 +268,11 @@ _LIST = [
     ),
     Method(
         "mix-cv",
-        "online aggregation (BOA, per lead time) of rls-paa-cv, its network without "
-        "adaptation, kalman-cv, kalman-ca and const-velocity, with a regret bound against "
-        "the best of them, its weights carried from trial to trial; 95 % ellipsoids "
-        "calibrated online (adaptive conformal inference)",
+        "online aggregation (BOA or ML-Poly, per lead time) of rls-paa-cv, its network "
+        "without adaptation, kalman-cv, kalman-ca, const-velocity, nn-static and "
+        "rls-linear, with a regret bound against the best of them, its weights carried "
+        "from trial to trial or per label; 95 % ellipsoids calibrated online (adaptive "
+        "conformal inference)",
         lambda s: ConformalPredictor(s.aggregate(), level=0.95, gamma=ACI_STEP),
         keep_trials=True,
         recommended=True,

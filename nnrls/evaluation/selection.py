@@ -18,8 +18,8 @@ trials. Then, on the same folds:
 * **the aggregation** of ``mix-cv`` (:class:`~nnrls.predictors.AggregatePredictor`)
   takes the chosen network, the same network without adaptation and the kinematic
   baselines as experts; its rule (BOA or ML-Poly, neither with a tuning constant) and
-  whether its weights are kept from trial to trial (warmed up on training trials) or
-  start afresh at each trial are chosen here too
+  whether its weights carry over from trial to trial or per label (warmed up on
+  training trials) are chosen here too
   (:data:`~nnrls.evaluation.agg_selection.AGGREGATIONS`): each runs on
   every held-out fold (up to
   :data:`~nnrls.evaluation.agg_selection.AGG_FRAMES` frames of whole trials), with its

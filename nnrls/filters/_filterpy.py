@@ -192,14 +192,20 @@ class Track:
 class Likelihoods:
     """filterpy's lazy likelihoods of the last innovation ``y`` under N(0, ``S``).
 
-    The class using it provides ``y``, ``S`` and a :class:`Track` ``_t`` (whose ``ll``
-    caches the value).
+    The class using it provides ``y``, ``S``, a :class:`Track` ``_t`` (whose ``ll``
+    caches the value) and the reset count ``_n_resets`` (read-only as ``n_resets``).
     """
 
     __slots__ = ()
     _t: Track
+    _n_resets: int
     y: Any
     S: Any
+
+    @property
+    def n_resets(self) -> int:
+        """Filters reset after a failed health check (``on_divergence="reset"``)."""
+        return self._n_resets
 
     @property
     def log_likelihood(self) -> float:
@@ -298,10 +304,12 @@ def run_batch(
     For each row: ``predict()``, ``predict_measurement(h)``, ``update(z, h)``. A row
     that fails, or a step that is refused, leaves `f` as it was before the batch.
     """
-    if len(zs) != len(hs):
-        raise ValueError(
-            f"zs and the features must have the same length, got {len(zs)} and {len(hs)}"
-        )
+    for name, seq in (("zs", zs), ("the features", hs)):  # sized and indexable
+        if not hasattr(seq, "__len__") or not hasattr(seq, "__getitem__") or isinstance(seq, str):
+            raise TypeError(f"{name} must be a sequence of rows, got {type(seq).__name__}")
+    if len(zs) != len(hs) or len(zs) == 0:
+        raise ValueError(f"zs and the features must have the same length, at least 1, got "
+                         f"{len(zs)} and {len(hs)}")  # fmt: skip
     rows = []
     for i in range(len(zs)):
         try:

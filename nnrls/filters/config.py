@@ -21,7 +21,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._validation import check_int, check_range, reject_complex
+from .._validation import as_parameter, check_int, check_range
 
 __all__ = ["ANTI_WINDUP", "MSEE_MODES", "ON_DIVERGENCE", "AntiWindup", "MseeMode",
     "OnDivergence", "RLSPAAConfig"]  # fmt: skip
@@ -35,21 +35,6 @@ MSEE_MODES: tuple[MseeMode, ...] = ("structured", "dense", "off")
 ANTI_WINDUP: tuple[AntiWindup | None, ...] = ("regularized", None)
 ON_DIVERGENCE: tuple[OnDivergence, ...] = ("raise", "reset")
 BACKENDS: tuple[Backend, ...] = ("numpy", "compiled")
-
-
-def _check_gain_or_noise(name: str, value: Any) -> Any:
-    """Scalar or array-like of real numbers; the shape is checked by the filter."""
-    if isinstance(value, bool) or value is None:
-        raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}")
-    if isinstance(value, (int, float, np.integer, np.floating)):
-        return float(value)
-    reject_complex(name, value)
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a number or an array of numbers") from exc
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,8 +124,8 @@ class RLSPAAConfig:
             raise ValueError(
                 f"on_divergence must be one of {ON_DIVERGENCE}, got {self.on_divergence!r}"
             )
-        set_(self, "F0", _check_gain_or_noise("F0", self.F0))
-        set_(self, "var_w", _check_gain_or_noise("var_w", self.var_w))
+        set_(self, "F0", as_parameter("F0", self.F0))
+        set_(self, "var_w", as_parameter("var_w", self.var_w))
 
     @classmethod
     def paper(cls, **options: Any) -> RLSPAAConfig:

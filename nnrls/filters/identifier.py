@@ -36,7 +36,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from .._validation import FloatArray, as_finite_array, check_int, check_range
+from .._validation import MAX_MAGNITUDE, FloatArray, as_finite_array, check_int, check_range
 from ._filterpy import filter_repr, read_only
 from .errors import FilterDivergenceError
 
@@ -83,8 +83,8 @@ class IdentifierSettings:
 
     def __post_init__(self) -> None:
         for name in ("k", "alpha", "gamma", "beta1", "gamma_w", "gamma_ux", "gamma_ua"):
-            check_range(name, getattr(self, name), 0.0, np.inf, high_open=True)
-        check_range("delta", self.delta, 0.0, np.inf, low_open=True, high_open=True)
+            check_range(name, getattr(self, name), 0.0, MAX_MAGNITUDE)
+        check_range("delta", self.delta, 0.0, MAX_MAGNITUDE, low_open=True)
         check_range("threshold", self.threshold, 0.0, np.inf, low_open=True)
         if self.derivative not in ("central", "exact"):
             raise ValueError(f"derivative must be 'central' or 'exact', got {self.derivative!r}")
@@ -383,15 +383,15 @@ class IdentifierFilter:
         previous window (:math:`\dot a \Delta`).
         """
         p = self._pass(pass_)
+        if not isinstance(learn, bool | np.bool_):
+            raise TypeError(f"learn must be True or False, got {learn!r}")
         if z is None:
             zz = np.asarray(self._x_hat[p], dtype=float)
             learn = False
         else:
             zz = as_finite_array("z", z, (self.n,))
-        a = check_range("label", label, -np.inf, np.inf, low_open=True, high_open=True)
-        da = check_range(
-            "label_change", label_change, -np.inf, np.inf, low_open=True, high_open=True
-        )
+        a = check_range("label", label, -MAX_MAGNITUDE, MAX_MAGNITUDE)
+        da = check_range("label_change", label_change, -MAX_MAGNITUDE, MAX_MAGNITUDE)
         iv = 0 if self.shared_v else p
         state = IdentifierState(self._U, self._W, self._v[iv], self._x_hat[p], self._x0t[p])
         st, err, moved = identifier_step(state, zz, a, da, self.settings, learn)

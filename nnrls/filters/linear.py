@@ -153,8 +153,8 @@ class LinearRLSPAAFilter(Likelihoods):
     array([ 0.5, -1. ])
     """
 
-    __slots__ = ("_F0", "_M0", "_W", "__dict__", "__weakref__", "_cfg", "_t", "_theta0",
-                 "n_resets")  # fmt: skip
+    __slots__ = ("_F0", "_M0", "_W", "__dict__", "__weakref__", "_cfg", "_n_resets", "_t",
+                 "_theta0")  # fmt: skip
 
     def __init__(
         self,
@@ -175,7 +175,7 @@ class LinearRLSPAAFilter(Likelihoods):
         self._theta0 = np.zeros(p) if theta is None else as_finite_array("theta", theta, (p,))
         X0 = np.zeros((p, p)) if X_theta0 is None else as_covariance("X_theta0", X_theta0, p)
         self._M0 = None if cfg.msee == "off" else X0
-        self.n_resets = 0
+        self._n_resets = 0
         self._start(self._initial())
 
     def _initial(self) -> LinearState:
@@ -324,7 +324,7 @@ class LinearRLSPAAFilter(Likelihoods):
         import warnings
 
         warnings.warn(f"RLS-PAA health check failed ({why}); reset", FilterResetWarning, 3)
-        self.n_resets += 1
+        self._n_resets += 1
         self._start(self._initial())
 
     def batch_filter(self, zs: Any, Hs: Any, *, store_gain: bool = False) -> RLSPAABatchResult:
@@ -346,7 +346,8 @@ class LinearRLSPAAFilter(Likelihoods):
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         """Restore a :meth:`state_dict`; every entry is checked before anything changes."""
-        keys = ("theta", "theta0", "gain", "F0", "W", "E", "changes", "M", "k")
+        keys = ("theta", "theta0", "gain", "F0", "W", "E", "changes", "M", "k", "n_changes",
+                "change_pos")  # fmt: skip
         cfg = options_from_dict(d, keys, LINEAR_FORMAT)
         p, m, w = self.dim_x, self.dim_z, cfg.window
         try:
@@ -354,10 +355,8 @@ class LinearRLSPAAFilter(Likelihoods):
             arrays = {k: as_finite_array(f"state[{k!r}]", d[k], s) for k, s in shapes.items()}
         except TypeError as exc:
             raise ValueError(str(exc)) from exc
-        gain, F0 = (
-            check_matrix("gain", d["gain"], p),
-            check_matrix("F0", d["F0"], p, definite=True),
-        )
+        gain = check_matrix("gain", d["gain"], p)
+        F0 = check_matrix("F0", d["F0"], p, definite=True)
         W = check_matrix("W", d["W"], m)
         M = None if cfg.msee == "off" else check_matrix("M", d["M"], p)
         ints = [int(check_int_entry(k, d[k], lo, hi)) for k, lo, hi in

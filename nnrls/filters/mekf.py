@@ -81,8 +81,7 @@ from .._validation import (
     check_int,
     check_magnitude,
     check_range,
-    reject_bool,
-    reject_complex,
+    reject_non_real,
 )
 from .errors import FilterDivergenceError, FilterResetWarning
 from .mekf_step import (
@@ -189,8 +188,8 @@ class MEKFFilter:
             if not isinstance(pair, tuple | list) or len(pair) != 2:
                 raise TypeError(f"layers[{i}] must be a (W, b) pair")
             W, b = pair
-            reject_complex(f"layers[{i}]", W)
-            reject_complex(f"layers[{i}]", b)
+            reject_non_real(f"layers[{i}]", W)
+            reject_non_real(f"layers[{i}]", b)
             try:
                 W = np.asarray(W, dtype=float)
                 b = np.asarray(b, dtype=float).ravel()
@@ -219,7 +218,11 @@ class MEKFFilter:
             raise ValueError(f"on_divergence must be 'raise' or 'reset', got {on_divergence!r}")
         m = mats[-1].shape[0]
         if multi_epoch is not None:
-            two = np.asarray(multi_epoch, dtype=float).ravel()
+            reject_non_real("multi_epoch", multi_epoch)
+            try:
+                two = np.asarray(multi_epoch, dtype=float).ravel()
+            except (TypeError, ValueError):
+                two = np.full(1, np.nan)  # refused just below
             if two.shape != (2,) or not np.isfinite(two).all():
                 raise ValueError(f"multi_epoch must be None or (t0, t1), got {multi_epoch!r}")
             t0, t1 = float(two[0]), float(two[1])
@@ -236,6 +239,8 @@ class MEKFFilter:
             check_magnitude("output_scale", scale)
         else:
             scale = np.eye(m)
+        if np.linalg.cond(scale) > 1e12:  # the outputs are unscaled through its inverse
+            raise ValueError("output_matrix/output_scale must be invertible (no zero scale)")
         R_matrix = as_covariance("R", R, m, definite=True)
         check_magnitude("R", R_matrix)
         shapes = tuple((A.shape[0], A.shape[1]) for A in mats[-n:])
@@ -372,8 +377,7 @@ class MEKFFilter:
         T = np.shape(hs)[0] if np.ndim(hs) == 2 else -1
         Hs = as_finite_array("hs", hs, (T, self.n_inputs))
         check_magnitude("hs", Hs)
-        reject_complex("zs", zs)
-        reject_bool("zs", zs)
+        reject_non_real("zs", zs)
         try:
             Z = np.array(zs, dtype=float)
         except (TypeError, ValueError) as exc:

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, as_covariance, as_finite_array
+from .._validation import MAX_MAGNITUDE, FloatArray, as_covariance, as_finite_array
 from .config import RLSPAAConfig
-from .rls_paa_step import KronState
+from .rls_paa_step import GAIN_LIMIT, KronState
 
 __all__ = ["KRON_FORMAT", "LINEAR_FORMAT", "check_int_entry", "check_matrix",
     "kron_from_dict", "kron_to_dict", "options_from_dict"]  # fmt: skip
@@ -26,7 +26,8 @@ KRON_FORMAT = "nnrls-rlspaa-4"
 LINEAR_FORMAT = "nnrls-rlspaa-linear-4"
 PREVIOUS_FORMAT = "nnrls-rlspaa-3"
 OPTIONS = ("lam1", "lam2", "window", "msee", "drift", "anti_windup", "on_divergence")
-_KRON_KEYS = (*OPTIONS, "theta", "theta0", "gain_kind", "gain", "F0", "W", "k")
+_KRON_KEYS = (*OPTIONS, "theta", "theta0", "gain_kind", "gain", "F0", "W", "k", "n_changes",
+              "change_pos")  # fmt: skip
 
 
 def check_int_entry(name: str, value: Any, low: int, high: int) -> Any:
@@ -39,18 +40,25 @@ def check_int_entry(name: str, value: Any, low: int, high: int) -> Any:
     return arr.astype(np.int64)
 
 
+#: Entries above MAX_MAGNITUDE allowed: F of plain forgetting winds up, N with it.
+_WIND_UP = {"gain": GAIN_LIMIT, "N": GAIN_LIMIT}
+
+
 def check_matrix(name: str, value: Any, dim: int, *, definite: bool = False) -> FloatArray:
     """A finite symmetric PSD (PD) (dim, dim) entry of a state dict, or ValueError."""
     key = f"state[{name!r}]"
     try:
-        return as_covariance(key, as_finite_array(key, value, (dim, dim)), dim, definite=definite)
+        limit = _WIND_UP.get(name, MAX_MAGNITUDE)
+        arr = as_finite_array(key, value, (dim, dim), limit=limit)
+        return as_covariance(key, arr, dim, definite=definite, limit=limit)
     except (TypeError, ValueError) as exc:
         raise ValueError(str(exc)) from exc
 
 
 def _array(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
     try:
-        return as_finite_array(f"state[{name!r}]", value, shape)
+        limit = _WIND_UP.get(name, MAX_MAGNITUDE)
+        return as_finite_array(f"state[{name!r}]", value, shape, limit=limit)
     except (TypeError, ValueError) as exc:
         raise ValueError(str(exc)) from exc
 
@@ -162,10 +170,8 @@ def kron_from_dict(
         check_matrix("W", W[j], m)
     w = cfg.window
     k = check_int_entry("k", d["k"], 0, np.iinfo(np.int64).max).reshape(-1)
-    nc = check_int_entry("n_changes", d.get("n_changes", np.zeros(J, int)), 0, w).reshape(-1)
-    pos = check_int_entry("change_pos", d.get("change_pos", np.zeros(J, int)), 0, w - 1).reshape(
-        -1
-    )
+    nc = check_int_entry("n_changes", d["n_changes"], 0, w).reshape(-1)
+    pos = check_int_entry("change_pos", d["change_pos"], 0, w - 1).reshape(-1)
     if not k.shape == nc.shape == pos.shape == (J,):
         raise ValueError(f"state['k'], ['n_changes'] and ['change_pos'] must have shape ({J},)")
     parts: list[FloatArray | None] = [None, None, None, None]

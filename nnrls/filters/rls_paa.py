@@ -26,6 +26,7 @@ from .._validation import (
     as_finite_vector,
     check_int,
     check_magnitude,
+    check_memory,
     reject_non_real,
 )
 from . import rls_paa_kernel as kernel
@@ -116,7 +117,7 @@ class RLSPAAFilter(KronAttributes):
     """
 
     __slots__ = ("_F0", "_J", "_W", "__dict__", "__weakref__", "_axis", "_c", "_config", "_empty",
-                 "_m", "_n", "_ones", "_shapes", "_t", "_theta0", "n_resets")  # fmt: skip
+                 "_m", "_n", "_n_resets", "_ones", "_shapes", "_t", "_theta0")  # fmt: skip
 
     def __init__(
         self,
@@ -132,11 +133,10 @@ class RLSPAAFilter(KronAttributes):
         m = check_int("n_outputs", n_outputs)
         J = 1 if n_filters is None else check_int("n_filters", n_filters)
         if "X_theta0" in options:
-            raise TypeError(
-                "X_theta0 (a given initial MSEE) is LinearRLSPAAFilter's; RLSPAAFilter's MSEE "
-                "starts at 0 (P = W kron N with N = 0)"
-            )
+            raise TypeError("X_theta0 (a given initial MSEE) is LinearRLSPAAFilter's; "
+                            "RLSPAAFilter's MSEE starts at 0 (P = W kron N, N = 0)")  # fmt: skip
         cfg = RLSPAAConfig.build(config, **options)
+        check_memory("RLSPAAFilter", J * (3 * n * n + 2 * m * n + cfg.window * (m + n) + m * m))
         if cfg.msee not in ("structured", "off"):
             raise ValueError(
                 f"RLSPAAFilter's msee is 'structured' or 'off', got {cfg.msee!r}; the dense "
@@ -168,7 +168,7 @@ class RLSPAAFilter(KronAttributes):
         self._ones = np.ones(J, dtype=bool)
         self._empty = np.zeros((J, 0, 0))
         self._shapes = ((J, m), (J, n)) if self._axis else ((m,), (n,))  # z's and phi's
-        self.n_resets = 0
+        self._n_resets = 0
         self._start(self._initial())
 
     # ------------------------------------------------------------------ construction
@@ -208,7 +208,7 @@ class RLSPAAFilter(KronAttributes):
             )
         why = f"RLS-PAA health check failed for {which} after {k} updates ({why}); reset"
         warnings.warn(f"{why} to the initial state", FilterResetWarning, stacklevel=4)
-        self.n_resets += int(np.count_nonzero(bad))
+        self._n_resets += int(np.count_nonzero(bad))
         return True
 
     # ------------------------------------------------------------------ inputs

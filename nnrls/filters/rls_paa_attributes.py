@@ -42,6 +42,7 @@ from . import rls_paa_kernel as kernel
 from . import rls_paa_step as step
 from ._filterpy import Likelihoods, Track, guarded_setattr, read_only
 from .config import RLSPAAConfig
+from .rls_paa_step import GAIN_LIMIT
 
 __all__ = ["KronAttributes"]
 
@@ -183,10 +184,10 @@ class KronAttributes(Likelihoods):
 
     @gain.setter
     def gain(self, value: Any) -> None:
-        F = np.asarray(value, dtype=float) if self._axis else np.asarray([value], dtype=float)
-        if F.shape != (self._J, self._n, self._n):
-            raise ValueError(f"gain must have shape {self.gain.shape}, got {np.shape(value)}")
-        G = np.stack([as_covariance("gain", F[j], self._n, definite=True) for j in range(self._J)])
+        J, n = self._J, self._n  # F may wind up (plain forgetting) to GAIN_LIMIT
+        F = as_finite_array("gain", value, self.gain.shape, limit=GAIN_LIMIT).reshape(J, n, n)
+        G = np.stack([as_covariance("gain", F[j], n, definite=True, limit=GAIN_LIMIT)
+                      for j in range(J)])  # fmt: skip
         self._commit(self._t.state._replace(gain=np.linalg.inv(G) if self._c.information else G))
 
     @property
@@ -201,7 +202,7 @@ class KronAttributes(Likelihoods):
 
     @W.setter
     def W(self, value: Any) -> None:
-        self._W = self._check_W("var_w", value)
+        self._W = self._check_W("W", value)
 
     @property
     def R(self) -> Any:

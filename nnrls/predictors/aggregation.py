@@ -11,6 +11,12 @@ instantaneous regret of the aggregate against expert i is
 .. math:: r_{i,l} = g^T(\hat y_l - \mu_{i,l}) \;\ge\; \ell(\hat y_l) - \ell(\mu_{i,l})
 
 (convexity), so any bound on :math:`\sum r` bounds the regret on the squared loss too.
+This competes with the best convex combination of the experts, but the direction of g
+is noisy when the experts agree closely. ``loss="squared"`` scores the losses
+themselves, :math:`r_{i,l} = \ell(\hat y_l) - \ell(\mu_{i,l})` (the exact regret; the
+aggregate's r, :math:`\sum_i w_i r_i = \ell(\hat y) - \sum_i w_i \ell(\mu_i) \le 0`
+by convexity, as the bounds need): it competes with the best single expert and
+concentrates on it sooner.
 
 ``method="boa"`` (default) is Bernstein Online Aggregation with one adaptive learning
 rate per expert (Wintenberger, "Optimal learning with Bernstein Online Aggregation",
@@ -57,7 +63,9 @@ __all__ = ["METHODS", "AggregatePredictor", "Regret", "due", "mixture_moments"]
 
 Method = Literal["boa", "ml-poly"]
 METHODS: tuple[Method, ...] = ("boa", "ml-poly")
-RESETS = ("trial", "keep")
+Loss = Literal["linearized", "squared"]
+LOSSES: tuple[Loss, ...] = ("linearized", "squared")
+RESETS = ("trial", "keep", "label")
 _TINY = 1e-300  # a floor of E and V: rates stay finite (huge) before any regret
 
 
@@ -102,8 +110,14 @@ class AggregatePredictor(Predictor):
         At least one fitted predictor; all with the same ``horizon`` and ``leads``. They
         are copied: the aggregate owns its experts.
     method : {"boa", "ml-poly"}, default "boa"
-    reset : {"trial", "keep"}, default "trial"
-        Whether the weights start from the prior at every trial or carry over.
+    reset : {"trial", "keep", "label"}, default "trial"
+        Whether the weights start from the prior at every trial, carry over from trial
+        to trial, or carry over from the last trial of the same label (a label not seen
+        yet starts from the prior): where the best expert depends on the motion, a
+        jump's weights are not a walk's.
+    loss : {"linearized", "squared"}, default "linearized"
+        The regret the weights follow: of the linearized squared loss (against the
+        best convex combination) or of the squared loss (against the best expert).
     prior : array_like of shape (n_experts,), optional
         Positive prior weights :math:`\pi_i` (normalised); uniform by default.
     record_weights : bool, default False
@@ -136,7 +150,8 @@ class AggregatePredictor(Predictor):
         experts: Sequence[Predictor],
         *,
         method: Method = "boa",
-        reset: Literal["trial", "keep"] = "trial",
+        reset: Literal["trial", "keep", "label"] = "trial",
+        loss: Loss = "linearized",
         prior: Any = None,
         record_weights: bool = False,
         name: str | None = None,
@@ -153,6 +168,8 @@ class AggregatePredictor(Predictor):
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if reset not in RESETS:
             raise ValueError(f"reset must be one of {RESETS}, got {reset!r}")
+        if loss not in LOSSES:
+            raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
         if not isinstance(record_weights, bool):
             raise TypeError(f"record_weights must be a bool, got {type(record_weights).__name__}")
         if name is not None and not isinstance(name, str):
@@ -161,6 +178,7 @@ class AggregatePredictor(Predictor):
         self.experts = [copy.deepcopy(e) for e in exps]
         self.method: Method = method
         self.reset = reset
+        self.loss: Loss = loss
         self.record_weights = record_weights
         self._leads = tuple(int(h) for h in leads)
         K, L = len(exps), len(self._leads)
@@ -175,6 +193,8 @@ class AggregatePredictor(Predictor):
         self._lead_idx = np.arange(L)
         self._log_prior = np.log(self.prior)
         self._depth = int(self._lead_arr.max()) + 1
+        self._by_label: dict[int, tuple[Any, Any, Any, Any]] = {}  # reset="label": stats
+        self._stats_label: int | None = None  # the label the current stats belong to
         self._clear_weights()
         self.clear_regret()
         # forecasts made at the last `depth` times, to score when their targets arrive
@@ -283,6 +303,17 @@ class AggregatePredictor(Predictor):
             e.start(self._label)
         if self.reset == "trial":
             self._clear_weights()
+        elif self.reset == "label" and self._label != self._stats_label:
+            if self._stats_label is not None:  # file the last label's, take this one's
+                self._by_label[self._stats_label] = (self._E, self._V, self._Rreg, self._R)
+            kept = self._by_label.get(self._label)
+            if kept is None:
+                self._clear_weights()
+            else:
+                E, V, Rreg, R = kept
+                self._E, self._V, self._Rreg, self._R = E.copy(), V.copy(), Rreg.copy(), R.copy()
+                self._score_state()
+            self._stats_label = self._label
         self._stamp[:] = -1
         self._cur = None
         self._issued = -1
@@ -313,8 +344,9 @@ class AggregatePredictor(Predictor):
         aw = (self._awake[slot] & ok[:, None]).T  # (K, L) scored
         la = np.einsum("ld,ld->l", ea, ea)  # (L,)
         le = np.einsum("lkd,lkd->kl", ex, ex)  # (K, L)
-        # r = g . (y - y_i) with g = 2 (y - p), y - y_i = ea - ex
-        r = np.where(aw, 2.0 * (la - np.einsum("ld,lkd->kl", ea, ex)), 0.0)
+        # linearized: r = g . (y - y_i) with g = 2 (y - p), y - y_i = ea - ex
+        lin = np.where(aw, 2.0 * (la - np.einsum("ld,lkd->kl", ea, ex)), 0.0)
+        r = np.where(aw, la - le, 0.0) if self.loss == "squared" else lin  # or l(y) - l(y_i)
         np.maximum(self._E, np.abs(r), out=self._E)
         self._V += r * r
         self._R += r
@@ -325,7 +357,7 @@ class AggregatePredictor(Predictor):
         else:
             self._score_state()
         # the report: losses on the squared loss itself
-        self._lin += r
+        self._lin += lin
         self._loss_agg += np.where(aw, la, 0.0)
         self._loss_exp += np.where(aw, le, 0.0)
         self._rounds += aw
@@ -378,7 +410,10 @@ class AggregatePredictor(Predictor):
 
     def __repr__(self) -> str:
         names = [e.name for e in self.experts]
-        return f"AggregatePredictor(name={self.name!r}, method={self.method!r}, experts={names})"
+        return (
+            f"AggregatePredictor(name={self.name!r}, method={self.method!r}, "
+            f"loss={self.loss!r}, experts={names})"
+        )
 
 
 def due(k: int, leads: np.ndarray, stamp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

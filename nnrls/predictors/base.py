@@ -29,6 +29,7 @@ Non-adaptive predictors ignore :meth:`~Predictor.adapt`, so their three protocol
 
 from __future__ import annotations
 
+import functools
 import time
 from abc import ABC, abstractmethod
 from typing import Any, Literal
@@ -41,9 +42,9 @@ from .._validation import (
     as_positions,
     check_int,
     check_magnitude,
-    reject_bool,
-    reject_complex,
+    reject_non_real,
 )
+from ..data.trajectory import check_trajectory_set
 from ..data.windows import Leads, input_vector, lead_frames, make_windows
 from ..features import FeatureMap
 from ..filters.errors import FilterDivergenceError
@@ -122,6 +123,9 @@ class Predictor(ABC):
             method = cls.__dict__.get(name)
             if callable(method) and not getattr(method, "__guarded__", False):
                 setattr(cls, name, guarded(full=full)(method))
+        fit = cls.__dict__.get("fit")
+        if callable(fit) and not getattr(fit, "__train_checked__", False):
+            cls.fit = _checks_train(fit)  # type: ignore[method-assign]
 
     def __init__(self, n_past: int = 3, horizon: Leads = 3) -> None:
         self.n_past = check_int("n_past", n_past)
@@ -345,6 +349,8 @@ class Predictor(ABC):
         if protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         P = as_positions("positions", positions)
+        if P.shape[0] == 0:
+            raise ValueError("positions must hold at least one frame, got shape (0, 3)")
         N, M, L = self.n_past, self.horizon, self.n_leads
         leads = np.asarray(self.leads)
         first = max(N, self.min_history or N) - 1
@@ -416,13 +422,22 @@ _GUARDED: dict[str, bool] = {
 }
 
 
+def _checks_train(fit: Any) -> Any:
+    @functools.wraps(fit)
+    def checked(self: Any, train: Any, *args: Any, **kwargs: Any) -> Any:
+        check_trajectory_set("train", train)
+        return fit(self, train, *args, **kwargs)
+
+    checked.__train_checked__ = True  # type: ignore[attr-defined]
+    return checked
+
+
 def _position(value: Any) -> FloatArray | None:
     """A validated position (3,), or None for a missing frame (None or any NaN)."""
     if value is None:
         return None
-    reject_complex("position", value)
-    if type(value) is not np.ndarray or value.dtype == np.bool_:
-        reject_bool("position", value)
+    if not (type(value) is np.ndarray and value.dtype.kind == "f"):  # the usual: no scan
+        reject_non_real("position", value)
     try:
         p = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

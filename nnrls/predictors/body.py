@@ -55,8 +55,7 @@ from .._validation import (
     check_int,
     check_magnitude,
     check_range,
-    reject_bool,
-    reject_complex,
+    reject_non_real,
 )
 from ..data.windows import Leads, lead_frames, smooth_positions
 from ..features import FeatureMap
@@ -196,8 +195,7 @@ class BodyPredictor(ABC):
 
         A call that raises (a bad argument, a filter that diverges) leaves the predictor
         exactly as it was."""
-        reject_complex("positions", positions)
-        reject_bool("positions", positions)
+        reject_non_real("positions", positions)
         try:
             P = np.asarray(positions, dtype=float)
         except (TypeError, ValueError) as exc:

@@ -15,7 +15,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import minimize
 
-from .._validation import FloatArray, check_range
+from .._validation import MAX_MAGNITUDE, FloatArray, check_range
 from ..data.windows import Leads
 from ..gaussian import log_pdf
 from .base import Predictor
@@ -143,8 +143,8 @@ class KalmanPredictor(Predictor):
         self.model = model
         self.order = 1 if model == "cv" else 2
         self.name = f"kalman-{model}"
-        self.q = check_range("q", q, 0.0, np.inf, low_open=True, high_open=True)
-        self.r = check_range("r", r, 0.0, np.inf, low_open=True, high_open=True)
+        self.q = check_range("q", q, 0.0, MAX_MAGNITUDE, low_open=True)
+        self.r = check_range("r", r, 0.0, MAX_MAGNITUDE, low_open=True)
         self.spread = check_range("spread", spread, 0.0, np.inf, low_open=True, high_open=True)
         self.kf: KalmanFilter | None = None
 

@@ -87,6 +87,10 @@ def _show(table: dict[int, str], k: int) -> str:
     return f"{k} {table[k]!r}" if table[k] else str(k)
 
 
+#: The largest label magnitude (labels are inputs of the networks).
+MAX_LABEL = 10**6
+
+
 def resolve_label(pred: Any, label: Any) -> int:
     """The integer label `pred` runs `label` as (see the module); warns once if unseen."""
     if isinstance(label, bool) or not isinstance(label, (int, np.integer, str)):
@@ -98,6 +102,8 @@ def resolve_label(pred: Any, label: Any) -> int:
                 f"label must be an integer: this predictor has no label table to look the "
                 f"name {label!r} up in (set one with set_labels)"
             )
+        if abs(int(label)) > MAX_LABEL:  # the networks take it as an input
+            raise ValueError(f"label must be an integer within +-{MAX_LABEL}, got {label}")
         return int(label)
     if isinstance(label, str):
         by_name = {v: k for k, v in table.items() if v}

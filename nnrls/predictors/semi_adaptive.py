@@ -103,6 +103,11 @@ class SemiAdaptivePredictor(Predictor):
         name: str | None = None,
         **options: Any,
     ) -> None:
+        if not isinstance(feature_map, FeatureMap):
+            raise TypeError(
+                "feature_map must be a FeatureMap (an MLPFeatureMap, as nnrls.training.train "
+                f"returns), got {type(feature_map).__name__}"
+            )
         N, leads = network_dims(feature_map, n_past, horizon)
         super().__init__(N, leads)
         M = self.n_leads

@@ -95,3 +95,18 @@ def test_the_selection_never_reads_a_test_trial(
     assert set(agg[agg.chosen].candidate) == {means.idxmin()}
     chosen = a.selections[(0, "ti")].aggregation
     assert f"mix-cv {chosen[0]} {chosen[1]}" == means.idxmin()
+
+
+def test_the_warm_up_takes_every_label_in_turn() -> None:
+    """A set ordered by label (four jumps, then two walks) warms up on both labels."""
+    from nnrls.evaluation.agg_selection import spread_trials
+
+    pos = np.zeros((10, 3))
+    trials = TrajectorySet(
+        [Trajectory(pos, label=1 if i < 4 else 2, trial_id=f"t{i}") for i in range(6)], "x"
+    )
+    picked = spread_trials(trials, 30)
+    assert [t.trial_id for t in picked] == ["t0", "t4", "t1"]
+    assert [t.trial_id for t in spread_trials(trials, 10_000)] == [
+        "t0", "t4", "t1", "t5", "t2", "t3"
+    ]  # fmt: skip

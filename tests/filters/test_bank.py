@@ -92,10 +92,13 @@ def test_bad_input_is_refused_and_changes_nothing() -> None:
 
 
 def _overflowing(bank: RLSPAABank) -> None:
-    """Filter 1's theta at the largest float: its next forecast overflows."""
+    """Filter 1's theta at the largest float: its next forecast overflows (set inside:
+    the public setter refuses magnitudes over 1e30, as a wound-up state is not)."""
     theta = np.zeros(bank.theta.shape)
     theta[1] = 1e308
-    bank.theta = theta
+    t = bank._t
+    t.state = t.post = t.state._replace(theta=theta)
+    t.buf = t.prev = None
 
 
 @pytest.mark.parametrize("backend", ["numpy", "compiled"])

@@ -94,7 +94,10 @@ def test_divergence_can_reset_and_warn(rng: np.random.Generator) -> None:
 
 def test_forecast_is_never_nan_with_a_finite_covariance() -> None:
     f = RLSPAAFilter(3, 2, msee="off", anti_windup=None)
-    f.theta = np.full((2, 3), 1e308)
+    with pytest.raises(ValueError, match="theta must be finite with magnitude at most 1e"):
+        f.theta = np.full((2, 3), 1e308)  # refused at the door; reached inside:
+    t = f._t
+    t.state = t.post = t.state._replace(theta=np.full((1, 2, 3), 1e308))
     with pytest.raises(FilterDivergenceError, match="forecast"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         f.predict_measurement(np.array([10.0, 10.0, 1.0]))

@@ -255,6 +255,57 @@ def test_reset_keep_carries_the_weights_over() -> None:
     assert not np.allclose(keep.weights, 1.0 / 3)
 
 
+@pytest.mark.parametrize("loss", ["linearized", "squared"])
+def test_reset_label_keeps_each_labels_weights(loss: str) -> None:
+    """Expert 0 is best on label 1's trials, expert 1 on label 2's: per-label weights
+    start each trial from its label's, an unseen label from the prior; "keep" carries
+    one state over whatever the label."""
+    T, g = 300, np.random.default_rng(3)
+    P = path(T, 3)
+    noise = g.normal(size=(T, 1, 3))
+    sd = {1: (0.01, 0.05, 0.04), 2: (0.05, 0.01, 0.04)}
+    experts = [Scripted(P, 0.0 * noise, (1,)) for _ in range(3)]
+    by_label = AggregatePredictor(experts, reset="label", loss=loss)  # type: ignore[arg-type]
+    keep = AggregatePredictor(experts, reset="keep", loss=loss)  # type: ignore[arg-type]
+
+    def trial(agg: AggregatePredictor, label: int) -> None:
+        for e, s in zip(agg.experts, sd[label], strict=True):
+            e.errors = s * noise  # type: ignore[attr-defined]
+        agg.start(label)
+        for p in P:
+            agg.observe(p)
+
+    for agg in (by_label, keep):
+        trial(agg, 1)
+        trial(agg, 2)
+
+    def first_weights(agg: AggregatePredictor, label: int) -> np.ndarray:
+        agg.start(label)
+        agg.observe(P[0])
+        return agg.weights[:, 0]
+
+    assert np.argmax(first_weights(by_label, 1)) == 0
+    assert np.argmax(first_weights(by_label, 2)) == 1
+    np.testing.assert_allclose(first_weights(by_label, 3), 1.0 / 3)
+    k1 = first_weights(keep, 1)  # "keep": one state for every label
+    np.testing.assert_allclose(first_weights(keep, 2), k1)
+    np.testing.assert_allclose(first_weights(keep, 3), k1)
+    back = pickle.loads(pickle.dumps(by_label))
+    np.testing.assert_allclose(first_weights(back, 2), first_weights(by_label, 2))
+
+
+def test_the_squared_loss_follows_the_exact_regret() -> None:
+    P, experts = switching(200, (1,), seed=4)
+    agg = AggregatePredictor(experts, loss="squared")
+    run(agg, P)
+    rep = agg.regret()
+    assert (rep.linearized >= rep.regret - 1e-12).all()  # the linearized bounds the exact
+    lin = AggregatePredictor(experts)
+    run(lin, P)
+    np.testing.assert_allclose(lin.regret().linearized, lin._R)
+    np.testing.assert_allclose(rep.regret, agg._R, rtol=1e-10)  # the weights follow it
+
+
 @pytest.mark.parametrize(
     ("kwargs", "err", "match"),
     [
@@ -262,6 +313,7 @@ def test_reset_keep_carries_the_weights_over() -> None:
         ({"experts": "cv"}, TypeError, "experts"),
         ({"method": "ewa"}, ValueError, "method"),
         ({"reset": "never"}, ValueError, "reset"),
+        ({"loss": "abs"}, ValueError, "loss"),
         ({"prior": [1.0]}, ValueError, "prior"),
         ({"prior": [1.0, -1.0]}, ValueError, "prior"),
         ({"prior": ["a", "b"]}, TypeError, "prior"),
