@@ -322,8 +322,8 @@ def check_memory(what: str, n_floats: int) -> None:
         )
 
 
-def check_int(name: str, value: Any, minimum: int = 1) -> int:
-    """Return `value` as an int of at least `minimum`, or raise.
+def check_int(name: str, value: Any, minimum: int = 1, maximum: int | None = None) -> int:
+    """Return `value` as an int of at least `minimum` (and at most `maximum`), or raise.
 
     Examples
     --------
@@ -334,6 +334,8 @@ def check_int(name: str, value: Any, minimum: int = 1) -> int:
         raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
     if int(value) < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {int(value)}")
+    if maximum is not None and int(value) > maximum:
+        raise ValueError(f"{name} must be an integer <= {maximum}, got {int(value)}")
     return int(value)
 
 

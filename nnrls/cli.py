@@ -60,6 +60,7 @@ def positive_float(text: str) -> float:
 
 
 positive_int = _int_type(1, "at least 1")
+fold_count = _int_type(2, "at least 2 (one fold to fit, one to score)")
 nonnegative_int = _int_type(0, "at least 0")
 
 ENV_HELP = (
@@ -75,7 +76,9 @@ def positive_ms(text: str) -> float:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected milliseconds, got {text!r}") from None
     if not (v > 0 and v < 1e7):
-        raise argparse.ArgumentTypeError(f"expected positive milliseconds, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected milliseconds above 0 and below 1e7 (under 3 hours), got {text!r}"
+        )
     return v
 
 
@@ -206,15 +209,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument(
         "--folds",
-        type=positive_int,
+        type=fold_count,
         default=3,
-        help="folds of whole training trials of the cross-validated selection (default 3)",
+        help="folds of whole training trials of the cross-validated selection (default 3; "
+        "--quick uses 2)",
     )
     ev.add_argument("--n-past", type=positive_int, default=3, help="history N (default 3)")
     ev.add_argument(
         "--horizon",
         type=positive_int,
-        default=3,
+        default=None,
         help="horizon M in frames: lead times 1..M (default 3; 3 frames are 100 ms at 30 fps, "
         "25 ms at 120 Hz)",
     )
@@ -262,12 +266,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs", type=positive_int, default=1, help="parallel processes for --data (default 1)"
     )
     tr.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
-    tr.add_argument("--folds", type=positive_int, default=3, help="selection folds (default 3)")
+    tr.add_argument("--folds", type=fold_count, default=3,
+                    help="selection folds (default 3; --quick uses 2)")  # fmt: skip
     tr.add_argument("--n-past", type=positive_int, default=3, help="history N (default 3)")
     tr.add_argument(
         "--horizon",
         type=positive_int,
-        default=3,
+        default=None,
         help="horizon M in frames: lead times 1..M (default 3)",
     )
     lead_ms_option(tr, "instead of --horizon; ")
@@ -312,6 +317,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``nnrls`` with `argv` (default: the process's arguments); returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "lead_ms", None) and getattr(args, "horizon", None) is not None:
+        parser.error("give --horizon or --lead-ms, not both (--lead-ms replaces --horizon)")
+    if hasattr(args, "horizon") and args.horizon is None:
+        args.horizon = 3  # the paper's M
+    if getattr(args, "seeds", None) and len(set(args.seeds)) < len(args.seeds):
+        parser.error(f"--seeds repeats a seed ({args.seeds}): each seed runs once")
     shown = warnings.showwarning
     warnings.showwarning = _show_warning
     try:

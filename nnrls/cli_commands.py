@@ -251,21 +251,30 @@ def _evaluate(
     if args.quick and log:
         log("quick run: a few trials and 5 training epochs; the numbers are not the paper's")
     from .cli_user import run_options
+    from .evaluation.tasks import SchedulerError
 
-    result = evaluate(
-        datasets,
-        args.methods,
-        args.protocols,
-        jobs=args.jobs,
-        seeds=args.seeds,
-        scheduler=args.scheduler,
-        lead_ms=args.lead_ms,
-        planning_ms=None if (args.no_planning or user) else PLANNING_MS,
-        data=user,
-        progress=_progress(args),
-        log=log,
-        **run_options(args),
-    )
+    if args.scheduler not in (None, "local") and "://" not in args.scheduler:
+        raise UsageError(
+            f"--scheduler must be local or a scheduler's address (tcp://host:8786), got "
+            f"{args.scheduler!r}"
+        )
+    try:
+        result = evaluate(
+            datasets,
+            args.methods,
+            args.protocols,
+            jobs=args.jobs,
+            seeds=args.seeds,
+            scheduler=args.scheduler,
+            lead_ms=args.lead_ms,
+            planning_ms=None if (args.no_planning or user) else PLANNING_MS,
+            data=user,
+            progress=_progress(args),
+            log=log,
+            **run_options(args),
+        )
+    except SchedulerError as exc:
+        raise UsageError(str(exc)) from exc
     if not result.info and result.body is None:
         print(
             "nnrls: error: nothing was evaluated: every data set was skipped (see above). "
@@ -439,9 +448,15 @@ def cmd_predict(args: argparse.Namespace) -> int:
 def cmd_benchmark(args: argparse.Namespace) -> int:
     """``nnrls benchmark``: the step table (:mod:`nnrls.bench`)."""
     from .bench import format_table, run_step_benchmark, write_json
+    from .cli_user import check_output
 
+    if args.rounds > 10_000:
+        raise UsageError(
+            f"--rounds is at most 10000 (each takes about a second), got {args.rounds}"
+        )
+    out = check_output(args.out, "--out") if args.out else None
     us = run_step_benchmark(rounds=args.rounds, progress=_progress(args))
     print(format_table(us))
-    if args.out:
-        print(f"wrote {write_json(us, Path(args.out), rounds=args.rounds)}")
+    if out is not None:
+        print(f"wrote {write_json(us, out, rounds=args.rounds)}")
     return 0

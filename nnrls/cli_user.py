@@ -38,9 +38,13 @@ def need_frames(args: argparse.Namespace) -> int:
     lead time (M, or the farthest --lead-ms at --fps when both are given)."""
     far = int(args.horizon)
     if getattr(args, "lead_ms", None) and getattr(args, "fps", None):
+        import warnings
+
         from .data.windows import leads_from_ms
 
-        far = leads_from_ms(args.lead_ms, float(args.fps))[-1]
+        with warnings.catch_warnings():  # said once, where the lead times are set
+            warnings.simplefilter("ignore")
+            far = leads_from_ms(args.lead_ms, float(args.fps))[-1]
     return int(args.n_past) + far
 
 
@@ -91,18 +95,33 @@ def _plural(n: int, word: str) -> str:
 
 
 def check_trials(ts: Any, minimum: int, what: str, args: argparse.Namespace) -> None:
-    """Refuse fewer than `minimum` trials, with the remedy (``--segment``)."""
+    """Refuse fewer than `minimum` trials, or trials none of which holds one window and
+    its target, with the remedy (``--segment``, a shorter history or lead)."""
+    need = need_frames(args)
+    folds = getattr(args, "folds", None)
+    if folds is not None and not getattr(args, "quick", False) and folds > len(ts):
+        raise UsageError(
+            f"--folds {folds} needs at least {folds} trials (each fold holds whole ones), "
+            f"{args.data} holds {_plural(len(ts), 'trial')}: give fewer folds"
+        )
     if len(ts) >= minimum:
+        longest_trial = max(len(t) for t in ts)
+        if longest_trial < need:
+            raise UsageError(
+                f"{what} needs trials of at least {need} frames (N = {args.n_past} past frames "
+                f"and the farthest lead), the longest of {args.data} has {longest_trial}: give "
+                "a shorter --n-past or lead time, or longer recordings"
+            )
         return
     frames = sum(len(t) for t in ts)
     rate = next((t.fps for t in ts if t.fps), 30.0)
-    need = need_frames(args)
     longest = frames / minimum / rate
     remedy = (
         f"cut it into segments with --segment SECONDS (at most {longest:.3g} s gives "
         f"{minimum}; each needs at least {need} frames, {need / rate:.3g} s)"
         if frames >= minimum * need
-        else f"the data hold {frames} frames; {minimum} trials of {need} frames are needed"
+        else f"the data hold {_plural(frames, 'frame')}; {minimum} trials of {need} frames are "
+        "needed"
     )
     raise UsageError(
         f"{what} needs at least {_plural(minimum, 'trial')}, {args.data} holds "
@@ -184,6 +203,14 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
     return 0
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (existing or not)."""
+    try:
+        return (a.exists() and b.exists() and a.samefile(b)) or a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
 def _rates(rates: list[float]) -> str:
     """Frame rates as a user reads them: ``30`` or ``29.97 and 120`` (no float noise)."""
     return " and ".join(f"{r:.6g}" for r in rates)
@@ -205,6 +232,11 @@ def cmd_predict(args: argparse.Namespace) -> int:
         raise UsageError("--segment is for train and evaluate; predict runs whole recordings")
     out = check_output(args.out, "--out")
     save = check_output(args.save_model, "--save-model") if args.save_model else None
+    inputs = {"--data": Path(args.data), "--model": Path(args.model)}
+    for option, path in (("--out", out), ("--save-model", save)):
+        same = [k for k, v in inputs.items() if path is not None and _same_file(path, v)]
+        if same:
+            raise UsageError(f"{option} {path} is the {same[0]} input: give another file name")
     try:
         pred = load_predictor(args.model)
         meta = read_header(args.model).get("meta", {})

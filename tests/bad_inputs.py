@@ -295,7 +295,7 @@ def filter_cases() -> list[Case]:
         ("Q", np.eye(12), "Q"),
         ("H", "nonsense", "H"),
         ("theta", np.full((3, 4), np.nan), "theta"),
-        ("W", -np.eye(3), "var_w"),
+        ("W", -np.eye(3), "W"),
         ("R", -np.eye(3), "R"),
         ("P", -np.eye(12), "P"),
         ("x", np.zeros(5), "x"),

@@ -235,3 +235,37 @@ def test_a_list_of_trajectories_fits_as_the_set_does() -> None:
     a = KalmanPredictor("cv").fit(trials).run_trial(TRAIN[0].positions, 1)
     b = KalmanPredictor("cv").fit(TRAIN).run_trial(TRAIN[0].positions, 1)
     np.testing.assert_array_equal(a.means, b.means)
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "err"),
+    [("state", None, TypeError), ("consts", 1, TypeError), ("n_outputs", -1, ValueError),
+     ("on_divergence", "ignore", ValueError)],
+    ids=["state", "consts", "n_outputs", "on_divergence"],
+)  # fmt: skip
+def test_the_mekf_keeps_the_kinds_of_its_attributes(name: str, value: Any, err: type) -> None:
+    from nnrls.filters import MEKFFilter
+    from tests.filters.test_mekf import _layers
+
+    f = MEKFFilter(_layers(np.random.default_rng(0)))
+    before = pickle.dumps(f)
+    with pytest.raises(err, match=name):
+        setattr(f, name, value)
+    assert pickle.dumps(f) == before
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "err"),
+    [("k", "x", ValueError), ("n", 0, ValueError), ("passes", -1, ValueError),
+     ("settings", None, TypeError)],
+    ids=["k", "n", "passes", "settings"],
+)  # fmt: skip
+def test_the_identifier_keeps_the_kinds_of_its_attributes(
+    name: str, value: Any, err: type
+) -> None:
+    from nnrls.filters import IdentifierFilter
+
+    g = np.random.default_rng(0)
+    f = IdentifierFilter(g.normal(size=(5, 4)), g.normal(size=(4, 3)), passes=1)
+    with pytest.raises(err, match=name):
+        setattr(f, name, value)

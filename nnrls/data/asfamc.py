@@ -127,6 +127,26 @@ def _field(path: Any, number: int, name: str, tokens: list[str], n: int) -> list
     return vals
 
 
+_ROOT_DOFS = ("TX", "TY", "TZ", "RX", "RY", "RZ")
+_BONE_DOFS = ("rx", "ry", "rz")  # what forward_kinematics turns
+
+
+def _fields_of(path: Any, number: int, field: str, names: Any, known: tuple[str, ...]) -> None:
+    odd = [t for t in names if t not in known]
+    if odd:
+        raise ValueError(
+            f"{path}, line {number}, field {field}: unknown {odd}, known {list(known)}"
+        )
+
+
+def _axes_of(path: Any, number: int, field: str, order: str) -> None:
+    if sorted(order) != ["X", "Y", "Z"]:
+        raise ValueError(
+            f"{path}, line {number}, field {field}: the order must be X, Y and Z once each, "
+            f"got {order!r}"
+        )
+
+
 def read_asf(path: str | Path) -> Skeleton:
     """Parse an ASF file; errors name the file, the line and the field."""
     lines = Path(path).read_text(errors="replace").splitlines()
@@ -160,8 +180,10 @@ def read_asf(path: str | Path) -> Skeleton:
             elif section == "root":
                 if tok[0] == "order":
                     root_order = tuple(t.upper() for t in tok[1:])
+                    _fields_of(path, number, "order", root_order, _ROOT_DOFS)
                 elif tok[0] == "axis":
                     root_axis = tok[1].upper()
+                    _axes_of(path, number, "axis", root_axis)
             elif section == "bonedata":
                 if tok[0] == "begin":
                     cur = {"dof": ()}
@@ -188,11 +210,15 @@ def read_asf(path: str | Path) -> Skeleton:
                     cur["direction"] = _field(path, number, "direction", tok[1:], 3)
                 elif tok[0] == "length":
                     cur["length"] = _field(path, number, "length", tok[1:], 1)[0]
+                    if cur["length"] < 0:  # type: ignore[operator]
+                        raise ValueError(f"{path}, line {number}, field length: must be >= 0")
                 elif tok[0] == "axis":
                     cur["axis"] = _field(path, number, "axis", tok[1:4], 3)
                     cur["axis_order"] = tok[4].upper() if len(tok) > 4 else "XYZ"
+                    _axes_of(path, number, "axis", str(cur["axis_order"]))
                 elif tok[0] == "dof":
                     cur["dof"] = tuple(t.lower() for t in tok[1:])
+                    _fields_of(path, number, "dof", cur["dof"], _BONE_DOFS)
             elif section == "hierarchy":
                 if tok[0] in ("begin", "end"):
                     continue
@@ -240,12 +266,19 @@ def read_amc_lines(
     frames: list[dict[str, FloatArray]] = []
     where: list[dict[str, int]] = []
     cur: dict[str, FloatArray] | None = None
+    first = 1
     for number, raw in enumerate(Path(path).read_text(errors="replace").splitlines(), 1):
         line = raw.strip()
         if not line or line.startswith("#") or line.startswith(":"):
             continue
         tok = line.split()
         if len(tok) == 1 and tok[0].isdigit():
+            first = first if frames else int(tok[0])  # frames count up by one from the first
+            if int(tok[0]) != first + len(frames):
+                raise ValueError(
+                    f"{path}, line {number}: frame {tok[0]} where frame {first + len(frames)} "
+                    "is due (frames missing, repeated or out of order: the file is damaged)"
+                )
             cur = {}
             frames.append(cur)
             where.append({})

@@ -109,11 +109,27 @@ def _label_map(
     return {v: ids[v] for v in values}, {i: n for n, i in ids.items()}
 
 
+#: Frame rates a recording may have (frames per second).
+FPS_RANGE = (1e-3, 1e6)
+
+
+def check_fps(fps: Any, name: str = "fps") -> float:
+    """A frame rate within :data:`FPS_RANGE`, or a TypeError/ValueError naming it.
+
+    >>> check_fps(30)
+    30.0
+    """
+    return check_range(name, fps, *FPS_RANGE)
+
+
 def _regular(t: FloatArray, frames: FloatArray, trial: str, resample: bool) -> tuple[float, bool]:
     """The frame rate of timestamps `t` at frame numbers `frames`, and whether they need
     resampling."""
     if t.size < 2:
-        return 30.0, False
+        raise ValueError(
+            f"trial {trial!r}: its t column has {t.size} value(s), too few to tell the frame "
+            "rate: fill it, or drop it and give the rate (fps=..., --fps)"
+        )
     dt = np.diff(t) / np.diff(frames)  # seconds per frame, across gaps too
     if not (dt > 0).all():
         i = int(np.flatnonzero(dt <= 0)[0]) + 1
@@ -163,6 +179,13 @@ def from_pandas(
 
     if not isinstance(df, pd.DataFrame):
         raise TypeError(f"df must be a pandas DataFrame, got {type(df).__name__}")
+    twice = sorted({str(c) for c in df.columns[df.columns.duplicated()]})
+    if twice:
+        raise ValueError(f"the data name the columns {twice} more than once; keep one of each")
+    odd = next((v for v in df["label"] if not isinstance(v, str | int | float | np.number)),
+               None) if "label" in df.columns else None  # fmt: skip
+    if odd is not None:
+        raise ValueError(f"column 'label' must hold integers or names, got {type(odd).__name__}")
     missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(
@@ -172,6 +195,8 @@ def from_pandas(
     has_t = "t" in df.columns
     if not has_t and fps is None:
         raise ValueError("the data have no t column: give the frame rate (fps=..., --fps)")
+    if fps is not None:
+        fps = check_fps(fps)
     if len(df) == 0:
         raise ValueError("the data have no rows")
     for c in ("x", "y", "z", "frame") + (("t",) if has_t else ()):
@@ -241,6 +266,12 @@ def from_pandas(
             known = np.isfinite(t)
             at = np.flatnonzero(known).astype(float)
             rate, irregular = _regular(t[known], at, tid, resample)
+            if fps is not None and abs(rate - fps) > 1e-3 * max(rate, fps):
+                raise ValueError(
+                    f"trial {tid!r}: fps={fps:g} was given but its t column says {rate:.6g} "
+                    "fps: drop one of the two (the t column, or --fps)"
+                )
+            rate = check_fps(rate, f"the frame rate of trial {tid!r} (from t)")
             if irregular:
                 t0 = float(t[known][0])
                 grid = t0 + np.arange(int(np.floor((t[known][-1] - t0) * rate + 1e-9)) + 1) / rate
@@ -308,6 +339,7 @@ def read_asf_amc(
 ) -> Trajectory:
     """One joint of an ASF/AMC take, in metres (AMC files do not store the frame rate:
     CMU's is 120 Hz, the default)."""
+    fps = check_fps(fps)
     sk = read_asf(asf)
     try:
         j = sk.joint_index(joint)
@@ -349,10 +381,16 @@ def read_bvh_joints(
         raise FileNotFoundError(f"no such BVH file: {p}") from exc
     except (IsADirectoryError, PermissionError) as exc:
         raise ValueError(f"{p}: cannot read it ({exc.strerror})") from exc
-    joints, frame_time, motion = parse_bvh(text, p)
+    joints, frame_time, motion = parse_bvh(text.removeprefix("\ufeff"), p)  # a BOM is no text
     if not np.isfinite(frame_time) or frame_time <= 0:
         raise ValueError(f"{p}: Frame Time must be positive, got {frame_time}")
+    check_fps(1.0 / frame_time, f"{p}: the frame rate 1 / Frame Time")
+    bad = next((j["name"] for j in joints if not np.isfinite(j.get("offset", 0.0)).all()), None)
+    if bad is not None:
+        raise ValueError(f"{p}: the OFFSET of joint {bad} is not finite")
     T = motion.shape[0]
+    if T == 0:
+        raise ValueError(f"{p}: the file holds no frames (Frames: 0)")
     glob_R = np.zeros((len(joints), T, 3, 3))
     glob_p = np.zeros((len(joints), T, 3))
     col = 0

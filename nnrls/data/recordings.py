@@ -188,6 +188,8 @@ def read_recordings(
     kinds = {f.suffix.lower() for f in files}
     if labels is not None and kinds == {".csv"}:
         raise ValueError("--labels is for BVH and AMC files: a CSV names its labels itself")
+    if joint is not None and kinds == {".csv"}:
+        raise ValueError("--joint is for BVH and AMC files: a CSV holds one joint's positions")
     file_labels = _labels_of([f for f in files if f.suffix.lower() != ".csv"], labels)
     named = {f: lab for f, lab in (file_labels or {}).items()}
     to_int, names = _label_map(list(named.values()) or [1], label_names)

@@ -19,6 +19,7 @@ through them. It also owns the rule of when the paper's smoothing filter applies
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from itertools import pairwise
@@ -92,8 +93,23 @@ def leads_from_ms(ms: Iterable[float], fps: float) -> tuple[int, ...]:
     vals = [float(v) for v in ms]
     if not vals or not all(np.isfinite(v) and v > 0 for v in vals):
         raise ValueError(f"lead times must be positive milliseconds, got {vals}")
-    frames = sorted({max(1, int(np.floor(v * fps / 1000.0 + 0.5))) for v in vals})
-    return tuple(frames)
+    each = [max(1, int(np.floor(v * fps / 1000.0 + 0.5))) for v in vals]
+    for v, f in zip(vals, each, strict=True):
+        if abs(f * 1000.0 / fps - v) > 0.25 * v:
+            warnings.warn(
+                f"lead time {v:g} ms is {f} frame{'s' if f > 1 else ''} ({f * 1000.0 / fps:.4g} "
+                f"ms) at {fps:.6g} fps: the nearest frame, at least 1",
+                UserWarning,
+                stacklevel=2,
+            )
+    if len(set(each)) < len(each):
+        warnings.warn(
+            f"lead times {[f'{v:g}' for v in vals]} ms fall on the frames {each} at {fps:.6g} "
+            "fps: those on the same frame are given once",
+            UserWarning,
+            stacklevel=2,
+        )
+    return tuple(sorted(set(each)))
 
 
 def lead_ms(leads: Sequence[int], fps: float | None) -> list[float]:

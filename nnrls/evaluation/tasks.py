@@ -13,7 +13,11 @@ from typing import Any
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-__all__ = ["run_tasks"]
+__all__ = ["SchedulerError", "run_tasks"]
+
+
+class SchedulerError(ValueError):
+    """The dask scheduler of ``--scheduler`` cannot be reached."""
 
 
 def _timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
@@ -82,7 +86,14 @@ def _run_dask(
         )
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, ValueError, TypeError) as exc:  # a bad address, or nothing there
+            raise SchedulerError(
+                f"cannot reach the dask scheduler {scheduler!r} ({type(exc).__name__}: "
+                f"{exc}); start one (`dask scheduler`) and give its address, tcp://host:8786, "
+                "or use --scheduler local"
+            ) from exc
     try:
         futures = [client.submit(_timed, fn, *t, pure=False) for t in tasks]
         for _ in tqdm(as_completed(futures), total=len(futures), desc=desc, disable=not progress):

@@ -21,7 +21,7 @@ import operator
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from types import MemberDescriptorType
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -197,6 +197,7 @@ class Likelihoods:
     """
 
     __slots__ = ()
+    _renamed_slots: ClassVar[dict[str, str]] = {"n_resets": "_n_resets"}  # older model files
     _t: Track
     _n_resets: int
     y: Any

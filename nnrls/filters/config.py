@@ -103,7 +103,7 @@ class RLSPAAConfig:
         set_ = object.__setattr__
         set_(self, "lam1", check_range("lam1", self.lam1, 0.0, 1.0, low_open=True))
         set_(self, "lam2", check_range("lam2", self.lam2, 0.0, 2.0))
-        set_(self, "window", check_int("window", self.window))
+        set_(self, "window", check_int("window", self.window, maximum=10**6))
         if self.msee not in MSEE_MODES:
             raise ValueError(f"msee must be one of {MSEE_MODES}, got {self.msee!r}")
         if self.anti_windup not in ANTI_WINDUP:

@@ -279,6 +279,15 @@ class IdentifierFilter:
     ((1, 9), True)
     """
 
+    def __setattr__(self, name: str, value: Any) -> None:
+        """The filter's counters and settings keep their kinds (``f.k = "x"`` is refused)."""
+        least = {"k": 0, "n": 1, "passes": 1}
+        if name in least and (type(value) is not int or value < least[name]):
+            raise ValueError(f"{name} must be an integer >= {least[name]}, got {value!r}")
+        if name == "settings" and not isinstance(value, IdentifierSettings):
+            raise TypeError(f"settings must be IdentifierSettings, got {value!r}")
+        object.__setattr__(self, name, value)
+
     def __init__(
         self,
         U: Any,

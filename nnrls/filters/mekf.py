@@ -159,6 +159,17 @@ class MEKFFilter:
         Update passes made.
     """
 
+    def __setattr__(self, name: str, value: Any) -> None:
+        """The filter's own attributes keep their kinds (``f.state = None`` is refused)."""
+        kinds: dict[str, Any] = {"state": MEKFState, "consts": MEKFConstants, "n_outputs": int}
+        if name in kinds and not isinstance(value, kinds[name]):
+            raise TypeError(f"{name} must be a {kinds[name].__name__}, got {value!r}")
+        if name == "on_divergence" and value not in ("raise", "reset"):
+            raise ValueError(f"on_divergence must be 'raise' or 'reset', got {value!r}")
+        if name == "n_outputs" and value < 1:
+            raise ValueError(f"n_outputs must be at least 1, got {value}")
+        object.__setattr__(self, name, value)
+
     def __init__(
         self,
         layers: Sequence[tuple[Any, Any]],

@@ -439,7 +439,7 @@ class RLSPAAFilter(KronAttributes):
         bit-identically.
         """
         cfg, F0, theta0, W, st = kron_from_dict(state, self.shape, self._axis)
-        cfg = cfg.replace(backend=self._config.backend)  # how it runs is not state
+        cfg = cfg.replace(backend=self._config.backend, F0=F0, var_w=W if self._axis else W[0])
         R0 = np.linalg.inv(F0)
         self._config, self._c, self._F0, self._W = (
             cfg, self._constants(cfg, 0.5 * (R0 + R0.T)), F0, W)  # fmt: skip

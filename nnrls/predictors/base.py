@@ -470,6 +470,11 @@ def network_dims(
     raises here, at construction, rather than with a shape error later.
     """
     N, leads = feature_map.n_past, feature_map.leads
+    if feature_map.n_outputs != 3 * len(leads):
+        raise ValueError(
+            f"feature_map has {feature_map.n_outputs} outputs: a forecast needs 3 per lead "
+            f"time (x, y, z), {3 * len(leads)} for the lead times {list(leads)}"
+        )
     if feature_map.n_inputs != 3 * N + 2:
         raise ValueError(
             f"feature_map reads {feature_map.n_inputs} inputs, but windows of n_past={N} "

@@ -30,6 +30,7 @@ Examples
 from __future__ import annotations
 
 import collections
+import dataclasses
 import importlib
 import math
 import types
@@ -303,10 +304,18 @@ def decode(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
             for k, x in attrs.items():
                 obj.__dict__[k] = dec(x)
             allowed = set(_slots(cls))
+            renamed: dict[str, str] = getattr(cls, "_renamed_slots", {})  # older files' names
             for k, x in slots.items():
+                k = renamed.get(k, k)
                 if k not in allowed:
                     raise CodecError(f"{cls.__qualname__} has no slot {k!r}")
                 object.__setattr__(obj, k, dec(x))
+            check = getattr(cls, "__post_init__", None)
+            if dataclasses.is_dataclass(cls) and check is not None:
+                try:  # a dataclass checks its fields as when it was built
+                    check(obj)
+                except (TypeError, ValueError) as exc:
+                    raise CodecError(f"{cls.__qualname__}: {exc}") from exc
             return obj
         raise CodecError(f"an unknown tag {tag!r}")
 

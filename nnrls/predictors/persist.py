@@ -38,6 +38,7 @@ Examples
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import io
 import json
@@ -241,13 +242,70 @@ def load_predictor(path: str | Path, *, allow_pickle: bool = False) -> Predictor
         raise ValueError(f"{p} does not hold the predictor its header names")
     if (pred.n_past, pred.horizon) != (header["n_past"], header["horizon"]):
         raise ValueError(f"{p}: N and M of the predictor differ from its header's")
-    _check_runs(pred, p)
+    leads = list(pred.leads) if isinstance(pred.leads, tuple) else None
+    if (
+        not leads
+        or not all(type(h) is int and h >= 1 for h in leads)
+        or leads != sorted(set(leads))
+    ):
+        raise ValueError(f"{p}: the lead times {pred.leads!r} are not increasing frames >= 1")
+    label = getattr(pred, "_label", 0)
+    if type(label) is not int or abs(label) > 10**6:
+        raise ValueError(f"{p}: the predictor's current label {label!r} is not a label")
+    labels = getattr(pred, "labels", None)
+    if header.get("labels") != (
+        None if labels is None else {str(k): v for k, v in labels.items()}
+    ):
+        raise ValueError(f"{p}: the header's label table differs from the predictor's (edited)")
+    _check_filters(pred, p)  # derived constants are recomputed, not read
+    _check_runs(copy.deepcopy(pred), p)
     return pred
 
 
-def _check_runs(pred: Predictor, p: Path) -> None:
-    """Forecast a straight path with a copy of `pred`: its parts must fit together."""
-    twin = copy.deepcopy(pred)
+def _check_filters(obj: Any, p: Path, depth: int = 0, seen: set[int] | None = None) -> None:
+    """Every filter the predictor holds (experts' included) passes its own state check:
+    its state goes through ``load_state_dict`` (finite, definite, shapes; a NaN in a
+    gain or a noise is refused there, the codec lets NaN through for missing values),
+    which also rebuilds what follows from the state (the constants of a step)."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen or depth > 6:
+        return
+    seen.add(id(obj))
+    if hasattr(obj, "load_state_dict") and hasattr(obj, "state_dict"):
+        read = getattr(obj, "_c", None)  # the step's constants as the file has them
+        try:
+            obj.load_state_dict(obj.state_dict())
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{p}: a filter of the model fails its state check: {exc}") from exc
+        made = getattr(obj, "_c", None)
+        if dataclasses.is_dataclass(read) and not _same_fields(read, made):
+            raise ValueError(f"{p}: a filter's constants do not follow from its state (edited)")
+        return
+    if isinstance(obj, dict):
+        children = list(obj.values())
+    elif isinstance(obj, list | tuple):
+        children = list(obj)
+    elif type(obj).__module__.startswith("nnrls"):
+        children = list(getattr(obj, "__dict__", {}).values())
+    else:
+        return
+    for child in children:
+        _check_filters(child, p, depth + 1, seen)
+
+
+def _same_fields(a: Any, b: Any) -> bool:
+    """Whether two dataclass instances hold equal fields (arrays equal, no NaN)."""
+    for f in dataclasses.fields(a):
+        x: Any = getattr(a, f.name)
+        y: Any = getattr(b, f.name, None)
+        same = np.array_equal(x, y) if isinstance(x, np.ndarray) else bool(x == y)
+        if not same:
+            return False
+    return True
+
+
+def _check_runs(twin: Predictor, p: Path) -> None:
+    """Forecast a straight path with `twin` (a copy): its parts must fit together."""
     labels = getattr(twin, "labels", None)
     label = next(iter(labels)) if labels else 1
     M = twin.horizon
@@ -267,7 +325,11 @@ def _check_runs(pred: Predictor, p: Path) -> None:
             "the file is damaged or was edited"
         ) from exc
     ok = res.means.shape[1:] == (3 * M,) and res.covs.shape[1:] == (3 * M, 3 * M)
-    if not ok or len(res) == 0 or not np.isfinite(res.means).all():
+    if (
+        not ok
+        or len(res) == 0
+        or not (np.isfinite(res.means).all() and np.isfinite(res.covs).all())
+    ):
         raise ValueError(f"{p} holds a predictor whose forecasts are not valid")
 
 

@@ -129,6 +129,7 @@ class SemiAdaptivePredictor(Predictor):
         if F0 is not None and self._F0_rule is None:
             options["F0"] = F0
         self.config = RLSPAAConfig.build(config, **options)
+        as_covariance("F0", self.config.F0, feature_map.n_features, definite=True)  # now
         if name is not None:
             self.name = name
         self.W0: FloatArray | None = (

@@ -53,7 +53,7 @@ def test_a_selection_round_trips_through_json() -> None:
     sel = Selection("ti", "rel-residual", GRID[3], (1.0, 2.0, 3.0), 0.9, (1.1, 1.2, 1.3), ())
     assert Selection.from_json(sel.to_json()) == sel
     other = Selection("ti", "paper", GRID[1], (1.0,), 0.0, (), (), aggregation=AGGREGATIONS[3])
-    assert Selection.from_json(other.to_json()).aggregation == ("ml-poly", "trial")
+    assert Selection.from_json(other.to_json()).aggregation == ("ml-poly", "label")
     assert Adaptation(0.0, 1.0, "trial").label == "static"
 
 

@@ -166,7 +166,7 @@ def test_bad_input_raises_and_leaves_state_unchanged(
         ({"lam1": 1.01}, r"lam1 must be in \(0, 1\]"),
         ({"lam2": -0.1}, r"lam2 must be in \[0, 2\]"),
         ({"lam2": 2.5}, r"lam2 must be in \[0, 2\]"),
-        ({"F0": -1.0}, "F0 must be positive definite"),
+        ({"F0": -1.0}, r"F0 must be in \[1e-30, 1e\+30\]"),
         ({"var_w": [1.0, 1.0]}, "var_w must be a scalar"),
         ({"theta": np.zeros((4, 3))}, r"theta must have shape \(3, 4\)"),
         ({"window": 0}, "window must be an integer >= 1"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import pickle
@@ -236,3 +237,52 @@ def test_an_attribute_that_is_not_data_is_named_at_saving(tmp_path: Path) -> Non
     with pytest.raises(TypeError, match=r"KalmanPredictor\.hook"):
         pred.save(tmp_path / "m.npz")
     assert not os.listdir(tmp_path)  # nothing half-written
+
+
+def test_a_file_from_before_n_resets_was_read_only_loads(tmp_path: Path) -> None:
+    """Model files of 0.1.0 name the filter's reset count slot ``n_resets``."""
+    path = rls().save(tmp_path / "m.npz")
+    renamed = []
+
+    def edit(state: Any) -> Any:
+        for n in nodes(state):
+            slots = n.get("slots")
+            if isinstance(slots, dict) and "_n_resets" in slots:
+                slots["n_resets"] = slots.pop("_n_resets")
+                renamed.append(n.get("class"))
+        return state
+
+    rewrite(path, edit)
+    assert renamed  # the file held a filter
+    back: Any = load_predictor(path)
+    assert [f.n_resets for f in back.filters] == [0]
+
+
+@pytest.mark.parametrize("edit", ["nan-in-W", "leads-negative"])
+def test_edited_parts_that_the_codec_lets_through_are_refused(tmp_path: Path, edit: str) -> None:
+    path = rls().save(tmp_path / "m.npz")
+    with zipfile.ZipFile(path) as z:
+        state = json.loads(z.read("state.json"))
+    if edit == "leads-negative":
+
+        def change(state: Any) -> Any:
+            for n in nodes(state):
+                d = n.get("dict")
+                if isinstance(d, dict) and "leads" in d:
+                    d["leads"] = {"$": "tuple", "v": [-1, 2, 3]}
+            return state
+
+        rewrite(path, change)
+        with pytest.raises(ValueError, match="lead times"):
+            load_predictor(path)
+        return
+    key = next(
+        n["key"] for n in nodes(state) if n.get("$") == "array" and n.get("shape") == [1, 9, 9]
+    )
+    with zipfile.ZipFile(path) as z:
+        W = np.lib.format.read_array(io.BytesIO(z.read(f"{key}.npy")))
+    W = W.copy()
+    W[0, 0, 0] = np.nan
+    rewrite(path, **{key: W})
+    with pytest.raises(ValueError, match=r"state check|not valid|cannot forecast"):
+        load_predictor(path)

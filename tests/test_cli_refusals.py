@@ -1,0 +1,233 @@
+"""Readers and the command line refuse what they would otherwise get silently wrong.
+
+Cases of an independent bad-input sweep (issue 23), one test id per case: frame rates
+that contradict the file or cannot be told, BVH and ASF/AMC text read wrongly, options
+that were ignored or collapsed without a word, outputs that would overwrite the inputs,
+and failures that ended in a traceback.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from nnrls.cli import main
+from nnrls.data import generate_ti, read_csv
+from nnrls.data.asfamc import read_amc_lines, read_asf
+from nnrls.data.readers import read_bvh_joints
+from nnrls.data.windows import leads_from_ms
+
+TINY_BVH = """HIERARCHY
+ROOT hip
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT hand
+  {
+    OFFSET 0 OFFSET_Y 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 0 1 0
+    }
+  }
+}
+MOTION
+Frames: FRAMES
+Frame Time: 0.0333333
+"""
+
+
+def bvh(path: Path, frames: int = 3, offset_y: str = "10", bom: bool = False) -> Path:
+    text = TINY_BVH.replace("FRAMES", str(frames)).replace("OFFSET_Y", offset_y)
+    text += "".join(f"{i} 0 0 0 0 0 0 0 0\n" for i in range(frames))
+    path.write_text(("\ufeff" if bom else "") + text, encoding="utf-8")
+    return path
+
+
+def test_a_bvh_file_with_a_byte_order_mark_reads_as_without(tmp_path: Path) -> None:
+    plain, _, _ = read_bvh_joints(bvh(tmp_path / "a.bvh"))
+    marked, _, _ = read_bvh_joints(bvh(tmp_path / "b.bvh", bom=True))
+    np.testing.assert_array_equal(plain, marked)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "text"),
+    [({"frames": 0}, "holds no frames"), ({"offset_y": "nan"}, "OFFSET of joint hand")],
+    ids=["no-frames", "nan-offset"],
+)
+def test_bvh_text_that_reads_wrongly_is_refused(
+    tmp_path: Path, kwargs: dict[str, object], text: str
+) -> None:
+    with pytest.raises(ValueError, match=text):
+        read_bvh_joints(bvh(tmp_path / "x.bvh", **kwargs))  # type: ignore[arg-type]
+
+
+def test_amc_frame_numbers_must_count_up_by_one(tmp_path: Path) -> None:
+    body = "".join(f"{k}\nroot 0 0 0 0 0 0\n" for k in (1, 2, 5, 6))
+    (tmp_path / "t.amc").write_text(":FULLY-SPECIFIED\n:DEGREES\n" + body)
+    with pytest.raises(ValueError, match=r"t\.amc, line 7: frame 5 where frame 3 is due"):
+        read_amc_lines(tmp_path / "t.amc")
+
+
+ASF = """:version 1.10
+:name tiny
+:units
+  mass 1.0
+  length 1.0
+  angle deg
+:root
+   order TX TY TZ RX RY RZ
+   axis XYZ
+   position 0 0 0
+   orientation 0 0 0
+:bonedata
+  begin
+     id 1
+     name arm
+     direction 0 1 0
+     length LENGTH
+     axis 0 0 0 AXIS
+     dof DOF
+  end
+:hierarchy
+  begin
+    root arm
+  end
+"""
+
+
+@pytest.mark.parametrize(
+    ("edit", "text"),
+    [
+        ({"LENGTH": "-2"}, "field length: must be >= 0"),
+        ({"DOF": "rx ry rw"}, r"field dof: unknown \['rw'\]"),
+        ({"AXIS": "XYW"}, "field axis: the order must be X, Y and Z"),
+    ],
+    ids=["negative-length", "unknown-dof", "bad-axis-order"],
+)
+def test_asf_fields_that_cannot_be_turned_are_named(
+    tmp_path: Path, edit: dict[str, str], text: str
+) -> None:
+    body = ASF
+    for key, value in {"LENGTH": "2", "DOF": "rx ry rz", "AXIS": "XYZ", **edit}.items():
+        body = body.replace(key, value)
+    (tmp_path / "s.asf").write_text(body)
+    with pytest.raises(ValueError, match=text):
+        read_asf(tmp_path / "s.asf")
+
+
+def csv_with_t(path: Path, fps: float = 20.0, rows_per_trial: int | None = None) -> Path:
+    df = generate_ti(trials_per_class=2, samples=30, seed=1).to_pandas()
+    df["t"] = df["frame"] / fps
+    if rows_per_trial is not None:
+        df = df.groupby("trial").head(rows_per_trial)
+    df.drop(columns=["label_name"]).to_csv(path, index=False)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("make", "fps", "err", "text"),
+    [
+        (lambda p: csv_with_t(p), 100.0, ValueError, "fps=100 was given but its t column says 20"),
+        (lambda p: csv_with_t(p, rows_per_trial=1), None, ValueError, "too few to tell"),
+        (lambda p: csv_with_t(p), 0.0, ValueError, "fps must be in"),
+        (lambda p: csv_with_t(p), "30", TypeError, "fps must be a real number"),
+    ],
+    ids=["fps-contradicts-t", "one-t-per-trial", "fps-zero", "fps-text"],
+)
+def test_a_frame_rate_is_never_assumed_or_ignored(
+    tmp_path: Path, make: object, fps: object, err: type, text: str
+) -> None:
+    path = make(tmp_path / "d.csv")  # type: ignore[operator]
+    with pytest.raises(err, match=text):
+        read_csv(path, fps=fps)  # type: ignore[arg-type]
+
+
+def test_lead_times_that_round_far_or_collapse_are_said() -> None:
+    with pytest.warns(UserWarning, match="lead time 10 ms is 1 frame"):
+        assert leads_from_ms([10], 20.0) == (1,)
+    with pytest.warns(UserWarning, match="fall on the frames"):
+        assert leads_from_ms([100, 120], 20.0) == (2,)
+
+
+def one_line(capsys: pytest.CaptureFixture[str], text: str) -> None:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "Traceback" not in "\n".join(err), err
+    assert err[-1].startswith("nnrls") and ": error: " in err[-1], err  # ours or argparse's
+    assert text in err[-1], err
+
+
+@pytest.fixture
+def data_csv(tmp_path: Path) -> Path:
+    df = generate_ti(trials_per_class=3, seed=3).to_pandas()
+    path = tmp_path / "d.csv"
+    df.drop(columns=["label_name", "t"]).to_csv(path, index=False)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("argv", "text"),
+    [
+        (["train", "--horizon", "3", "--lead-ms", "100"], "give --horizon or --lead-ms, not both"),
+        (["train", "--folds", "1"], "at least 2"),
+        (["train", "--joint", "Hand_R"], "--joint is for BVH and AMC files"),
+        (["train", "--n-past", "1000", "--method", "kalman-cv"], "needs trials of at least 1003"),
+        (["evaluate", "--seeds", "1", "1"], "--seeds repeats a seed"),
+        (["evaluate", "--scheduler", "bogus"], "--scheduler must be local or"),
+        (["train", "--lead-ms", "1e9"], "below 1e7"),
+    ],
+    ids=["horizon-and-lead-ms", "one-fold", "joint-on-csv", "n-past-too-long", "seeds-twice",
+         "bad-scheduler", "lead-too-long"],
+)  # fmt: skip
+def test_options_that_were_ignored_are_refused(
+    data_csv: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    argv: list[str],
+    text: str,
+) -> None:
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    common = ["--data", str(data_csv), "--fps", "20", "--quick", "--out", str(tmp_path / "o")]
+    try:
+        code = main([*argv, *common])
+    except SystemExit as exc:  # argparse's own refusals
+        code = int(exc.code or 0)
+    assert code == 2
+    one_line(capsys, text)
+    assert not (tmp_path / "o").exists()
+
+
+def test_predict_never_writes_over_its_inputs(
+    data_csv: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    model = tmp_path / "m.npz"
+    assert main(["train", "--data", str(data_csv), "--fps", "20", "--method", "kalman-cv",
+                 "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    data, saved = data_csv.read_bytes(), model.read_bytes()
+    base = ["predict", "--model", str(model), "--data", str(data_csv), "--fps", "20"]
+    assert main([*base, "--out", str(data_csv)]) == 2
+    one_line(capsys, "is the --data input")
+    assert main([*base, "--out", str(tmp_path / "f.csv"), "--save-model", str(model)]) == 2
+    one_line(capsys, "is the --model input")
+    assert data_csv.read_bytes() == data and model.read_bytes() == saved
+    assert pd.read_csv(data_csv).columns[0] == "trial"
+
+
+def test_benchmark_bounds_its_rounds_and_checks_its_output_first(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["benchmark", "--rounds", "1000000"]) == 2
+    one_line(capsys, "--rounds is at most 10000")
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    assert main(["benchmark", "--rounds", "1", "--out", str(blocker / "b.json")]) == 2
+    one_line(capsys, "lies under a file")
