@@ -20,6 +20,8 @@ from nnrls.data.asfamc import read_amc_lines, read_asf
 from nnrls.data.readers import read_bvh_joints
 from nnrls.data.windows import leads_from_ms
 
+from .test_refusals import ASF
+
 TINY_BVH = """HIERARCHY
 ROOT hip
 {
@@ -73,47 +75,21 @@ def test_amc_frame_numbers_must_count_up_by_one(tmp_path: Path) -> None:
         read_amc_lines(tmp_path / "t.amc")
 
 
-ASF = """:version 1.10
-:name tiny
-:units
-  mass 1.0
-  length 1.0
-  angle deg
-:root
-   order TX TY TZ RX RY RZ
-   axis XYZ
-   position 0 0 0
-   orientation 0 0 0
-:bonedata
-  begin
-     id 1
-     name arm
-     direction 0 1 0
-     length LENGTH
-     axis 0 0 0 AXIS
-     dof DOF
-  end
-:hierarchy
-  begin
-    root arm
-  end
-"""
-
-
 @pytest.mark.parametrize(
     ("edit", "text"),
     [
-        ({"LENGTH": "-2"}, "field length: must be >= 0"),
-        ({"DOF": "rx ry rw"}, r"field dof: unknown \['rw'\]"),
-        ({"AXIS": "XYW"}, "field axis: the order must be X, Y and Z"),
+        ({"length 5": "length -2"}, "field length: must be >= 0"),
+        ({"dof rx ry rz": "dof rx ry rw"}, r"field dof: unknown \['rw'\]"),
+        ({"axis 0 0 0 XYZ": "axis 0 0 0 XYW"}, "field axis: the order must be X, Y and Z"),
     ],
     ids=["negative-length", "unknown-dof", "bad-axis-order"],
 )
 def test_asf_fields_that_cannot_be_turned_are_named(
     tmp_path: Path, edit: dict[str, str], text: str
 ) -> None:
-    body = ASF
-    for key, value in {"LENGTH": "2", "DOF": "rx ry rz", "AXIS": "XYZ", **edit}.items():
+    body = ASF  # a valid one-bone skeleton, edited
+    for key, value in edit.items():
+        assert key in body
         body = body.replace(key, value)
     (tmp_path / "s.asf").write_text(body)
     with pytest.raises(ValueError, match=text):
