@@ -210,9 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--folds",
         type=fold_count,
-        default=3,
+        default=None,
         help="folds of whole training trials of the cross-validated selection (default 3; "
-        "--quick uses 2)",
+        "2 with --quick)",
     )
     ev.add_argument("--n-past", type=positive_int, default=3, help="history N (default 3)")
     ev.add_argument(
@@ -266,8 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs", type=positive_int, default=1, help="parallel processes for --data (default 1)"
     )
     tr.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
-    tr.add_argument("--folds", type=fold_count, default=3,
-                    help="selection folds (default 3; --quick uses 2)")  # fmt: skip
+    tr.add_argument("--folds", type=fold_count, default=None,
+                    help="selection folds (default 3; 2 with --quick)")  # fmt: skip
     tr.add_argument("--n-past", type=positive_int, default=3, help="history N (default 3)")
     tr.add_argument(
         "--horizon",
@@ -313,19 +313,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_combinations(args: argparse.Namespace) -> None:
+    """Options that are valid alone but not together (UsageError), and the defaults that
+    depend on them."""
+    if getattr(args, "lead_ms", None) and getattr(args, "horizon", None) is not None:
+        raise UsageError("give --horizon or --lead-ms, not both (--lead-ms replaces --horizon)")
+    if hasattr(args, "horizon") and args.horizon is None:
+        args.horizon = 3  # the paper's M
+    if getattr(args, "seeds", None) and len(set(args.seeds)) < len(args.seeds):
+        raise UsageError(f"--seeds repeats a seed ({args.seeds}): each seed runs once")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``nnrls`` with `argv` (default: the process's arguments); returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "lead_ms", None) and getattr(args, "horizon", None) is not None:
-        parser.error("give --horizon or --lead-ms, not both (--lead-ms replaces --horizon)")
-    if hasattr(args, "horizon") and args.horizon is None:
-        args.horizon = 3  # the paper's M
-    if getattr(args, "seeds", None) and len(set(args.seeds)) < len(args.seeds):
-        parser.error(f"--seeds repeats a seed ({args.seeds}): each seed runs once")
     shown = warnings.showwarning
     warnings.showwarning = _show_warning
     try:
+        _check_combinations(args)
         from . import cli_commands
 
         if getattr(args, "data_dir", None):

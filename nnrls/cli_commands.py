@@ -215,7 +215,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                     f"no label of {args.data} has two trials: give at least two recordings "
                     "of one label, or cut them into segments with --segment SECONDS"
                 )
-        user[ts.name] = ts
+        from .data import list_datasets
+
+        name = ts.name if ts.name not in list_datasets() else f"{ts.name}-yours"
+        if name != ts.name:  # a user's ti.csv is not the paper's ti: no paper numbers
+            print(f"nnrls: note: {args.data} is named like the built-in data set {ts.name!r}: "
+                  f"its rows are reported as {name!r}", file=sys.stderr)  # fmt: skip
+        user[name] = ts
     out = Path(args.out)
     existed = out.exists()
     try:

@@ -75,7 +75,8 @@ def read_user_data(
     try:
         rec = read_recordings(
             args.data,
-            fps=args.fps if args.fps is not None else fps,
+            fps=args.fps,
+            default_fps=fps,
             joint=args.joint,
             unit=args.unit,
             labels=args.labels,
@@ -99,7 +100,7 @@ def check_trials(ts: Any, minimum: int, what: str, args: argparse.Namespace) -> 
     its target, with the remedy (``--segment``, a shorter history or lead)."""
     need = need_frames(args)
     folds = getattr(args, "folds", None)
-    if folds is not None and not getattr(args, "quick", False) and folds > len(ts):
+    if folds is not None and folds > len(ts):
         raise UsageError(
             f"--folds {folds} needs at least {folds} trials (each fold holds whole ones), "
             f"{args.data} holds {_plural(len(ts), 'trial')}: give fewer folds"
@@ -247,6 +248,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     table = pred.labels
     rec = read_user_data(args, label_names=table, fps=model_fps)
     ts = rec.trajectories
+    joint = meta.get("joint")
+    if isinstance(joint, str) and args.joint is not None and args.joint != joint:
+        _warn(f"--joint {args.joint}: the model was trained on {joint}; its forecasts assume "
+              f"that joint's motion (give --joint {joint}, or train on {args.joint})")  # fmt: skip
     rates = sorted({float(t.fps) for t in ts if t.fps})
     off = [r for r in rates if trained and not any(same_rate(r, f) for f in trained)]
     if off:
@@ -288,6 +293,12 @@ def cmd_predict(args: argparse.Namespace) -> int:
     cols = ["trial", "frame", "horizon", "lead_ms", "x", "y", "z",
             "cov_xx", "cov_xy", "cov_xz", "cov_yy", "cov_yz", "cov_zz"]  # fmt: skip
     df = pd.DataFrame(rows, columns=cols)
+    if df.empty:
+        raise UsageError(
+            f"no forecast could be made: the {_plural(len(ts), 'trial')} of {args.data} "
+            f"{'is' if len(ts) == 1 else 'are'} shorter than the {pred.n_past} frames the "
+            "model needs, or hold no valid frame (see the warnings); nothing was written"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:

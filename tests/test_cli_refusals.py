@@ -207,3 +207,69 @@ def test_benchmark_bounds_its_rounds_and_checks_its_output_first(
     blocker.write_text("")
     assert main(["benchmark", "--rounds", "1", "--out", str(blocker / "b.json")]) == 2
     one_line(capsys, "lies under a file")
+
+
+def test_predict_uses_the_models_rate_only_where_the_file_has_none(
+    data_csv: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    model = tmp_path / "m.npz"
+    assert main(["train", "--data", str(data_csv), "--fps", "20", "--method", "kalman-cv",
+                 "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    capsys.readouterr()
+    t10 = csv_with_t(tmp_path / "t10.csv", fps=10.0)  # its t column says 10 fps
+    assert main(["predict", "--model", str(model), "--data", str(t10), "--quiet",
+                 "--out", str(tmp_path / "f.csv")]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "at 10 fps, the model was trained at 20 fps" in err and "was given" not in err, err
+    const = tmp_path / "const.csv"  # every frame impossible: nothing can be forecast
+    pd.read_csv(data_csv).assign(x=0.0, y=0.0, z=0.0).to_csv(const, index=False)
+    assert main(["predict", "--model", str(model), "--data", str(const), "--fps", "20",
+                 "--out", str(tmp_path / "g.csv")]) == 2  # fmt: skip
+    one_line(capsys, "no forecast could be made")
+    assert not (tmp_path / "g.csv").exists()
+    assert main(["predict", "--model", str(model), "--data", str(data_csv), "--fps", "20",
+                 "--joint", "Hand_L", "--out", str(tmp_path / "h.csv")]) == 2  # fmt: skip
+    one_line(capsys, "--joint is for BVH and AMC files")
+
+
+def test_a_users_file_named_like_a_built_in_set_gets_no_paper_numbers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    df = generate_ti(trials_per_class=3, seed=3).to_pandas()
+    ti = tmp_path / "ti.csv"
+    df.drop(columns=["label_name", "t"]).to_csv(ti, index=False)
+    out = tmp_path / "res"
+    assert main(["evaluate", "--data", str(ti), "--fps", "20", "--quick", "--no-figures",
+                 "--quiet", "--methods", "const-velocity", "kalman-cv",
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert "reported as 'ti-yours'" in capsys.readouterr().err
+    table = (out / "table1.md").read_text()
+    assert "ti-yours" in table and ": paper" not in table and "1.32" not in table
+
+
+def test_folds_are_honoured_with_quick_and_a_missing_labels_file_is_named(
+    data_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    base = [
+        "train",
+        "--data",
+        str(data_csv),
+        "--fps",
+        "20",
+        "--quick",
+        "--out",
+        str(tmp_path / "m"),
+    ]
+    assert main([*base, "--folds", "100"]) == 2
+    one_line(capsys, "--folds 100 needs at least 100 trials")
+    folder = tmp_path / "takes"
+    folder.mkdir()
+    (folder / "a.bvh").write_text(TINY_BVH.replace("FRAMES", "1").replace("OFFSET_Y", "1"))
+    argv = ["train", "--data", str(folder), "--joint", "hand", "--labels", "nolabels.csv"]
+    assert main([*argv, "--out", str(tmp_path / "m2")]) == 2
+    one_line(capsys, "no such labels file: nolabels.csv")

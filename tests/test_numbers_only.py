@@ -140,7 +140,7 @@ def test_options_are_refused_when_given_not_when_used(options: dict[str, Any], t
 
 @pytest.mark.parametrize(
     ("sizes", "text"),
-    [((10**7, 3, None, 10), "would hold"), ((5, 3, None, 10**12), "would hold")],
+    [((10**7, 3, None, 10), "would hold"), ((5, 3, None, 10**12), "window must be an integer <=")],
     ids=["features", "window"],
 )
 def test_sizes_that_cannot_be_held_are_refused_before_allocating(

@@ -153,6 +153,7 @@ def from_pandas(
     resample: bool = False,
     clean: bool = True,
     label_names: Mapping[int, str] | None = None,
+    default_fps: float | None = None,
 ) -> TrajectorySet:
     """Trajectories from a DataFrame in the long format (see the module).
 
@@ -174,6 +175,9 @@ def from_pandas(
         A model's label table (``pred.labels``): names are given its numbers, whatever
         names the data hold and in any order; names it lacks get numbers after its
         largest (:mod:`nnrls.predictors.labels`).
+    default_fps : float, optional
+        The rate to assume when there is no ``t`` column and no `fps` (a model's rate);
+        unlike `fps` it is never held against the ``t`` column.
     """
     import pandas as pd
 
@@ -193,6 +197,8 @@ def from_pandas(
             f"missing {missing}, found {list(df.columns)}"
         )
     has_t = "t" in df.columns
+    if not has_t and fps is None:
+        fps = default_fps
     if not has_t and fps is None:
         raise ValueError("the data have no t column: give the frame rate (fps=..., --fps)")
     if fps is not None:
@@ -301,6 +307,7 @@ def read_csv(
     resample: bool = False,
     clean: bool = True,
     label_names: Mapping[int, str] | None = None,
+    default_fps: float | None = None,
     **read_kw: Any,
 ) -> TrajectorySet:
     """Trajectories from a CSV file in the long format (see the module and
@@ -318,9 +325,8 @@ def read_csv(
         raise ValueError(f"{p} is not a readable CSV file: {exc}") from exc
     df.index = pd.RangeIndex(2, len(df) + 2)  # the file's line numbers (1: the header)
     try:
-        return from_pandas(
-            df, fps=fps, name=p.stem, resample=resample, clean=clean, label_names=label_names
-        )
+        return from_pandas(df, fps=fps, name=p.stem, resample=resample, clean=clean,
+                           label_names=label_names, default_fps=default_fps)  # fmt: skip
     except ValueError as exc:
         msg = str(exc).replace(", row ", ", line ").replace(" at row ", " at line ")
         raise ValueError(f"{p}: {msg}") from exc

@@ -121,7 +121,12 @@ def _labels_of(files: list[Path], labels: str | Path | None) -> dict[Path, str] 
     if labels is None:
         return None
     spec = Path(labels)
-    if spec.suffix.lower() == ".csv" and spec.is_file():
+    if spec.suffix.lower() == ".csv" and not spec.is_file():
+        raise ValueError(
+            f"no such labels file: {spec} (--labels takes a CSV of file, label or a pattern of "
+            "the file names with one group, e.g. '^take_([a-z]+)_')"
+        )
+    if spec.suffix.lower() == ".csv":
         import pandas as pd
 
         try:
@@ -171,8 +176,12 @@ def read_recordings(
     labels: str | Path | None = None,
     resample: bool = False,
     label_names: Mapping[int, str] | None = None,
+    default_fps: float | None = None,
 ) -> Recordings:
     """Trajectories from a CSV, BVH or ASF/AMC file or a folder of them (see the module).
+
+    `fps` is the user's rate, checked against what the files say; `default_fps` (a
+    model's rate) is used only where a file says nothing (a CSV without ``t``, AMC).
 
     Raises
     ------
@@ -197,7 +206,8 @@ def read_recordings(
     for f in files:
         suffix = f.suffix.lower()
         if suffix == ".csv":
-            ts = read_csv(f, fps=fps, resample=resample, label_names=label_names)
+            ts = read_csv(f, fps=fps, resample=resample, label_names=label_names,
+                          default_fps=default_fps)  # fmt: skip
             for tr in ts:
                 tid = tr.trial_id if len(files) == 1 else f"{f.stem}/{tr.trial_id}"
                 pos = tr.positions * (unit or 1.0)
@@ -218,9 +228,10 @@ def read_recordings(
                 raise ValueError(f"{f}: no skeleton (.asf) beside it whose name starts {f.stem}")
             if unit is not None:
                 raise ValueError(f"{f}: ASF/AMC lengths are in the ASF's own unit; drop --unit")
-            if fps is None:
+            rate = fps if fps is not None else default_fps
+            if rate is None:
                 raise ValueError(f"{f}: AMC files do not store their frame rate: give --fps")
-            tr = read_asf_amc(asf, f, joint=joint, label=lab, label_name=name, fps=fps)
+            tr = read_asf_amc(asf, f, joint=joint, label=lab, label_name=name, fps=rate)
         out.append(tr)
     return Recordings(TrajectorySet(out, p.stem), tuple(files))
 

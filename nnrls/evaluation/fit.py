@@ -57,7 +57,7 @@ def fit_method(
     quick: bool = False,
     epochs: int | None = None,
     seed: int = 0,
-    folds: int = 3,
+    folds: int | None = None,
     n_past: int = 3,
     horizon: Leads = 3,
     jobs: int = 1,
@@ -83,7 +83,7 @@ def fit_method(
     label = name or train.name or "data"
     run: dict[str, Any] = {"jobs": jobs, "progress": progress}
     epochs = 5 if quick and epochs is None else epochs
-    n_folds = 2 if quick else folds
+    n_folds = folds if folds is not None else (2 if quick else 3)  # quick: 2 unless given
     selection: Selection | None = None
     cand_tasks: list[tuple[str, str, tuple[Any, ...]]] = []
     cached: tuple[str, Selection | None] = ("", None)

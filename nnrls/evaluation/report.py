@@ -171,7 +171,7 @@ def format_console(result: EvaluationResult) -> str:
     def cell(ds: str, method: str, paper: str | None = None) -> str:
         has = method in ours.columns and ds in ours.index
         v = float(ours.loc[ds, method]) if has else float("nan")  # type: ignore[arg-type]
-        text = "-" if np.isnan(v) else f"{v:.2f}"
+        text = "-" if np.isnan(v) else _number(v)
         ref = PAPER_TABLE1.get(ds, {}).get(paper or "")
         return f"{text} ({ref:.2f})" if ref is not None else text
 
@@ -225,11 +225,16 @@ def _comparisons(result: EvaluationResult) -> pd.DataFrame:
     return paired_comparisons(result.per_trial, candidates, BASELINES)
 
 
+def _number(v: float, digits: int = 2) -> str:
+    """`digits` decimals, or 3 significant digits below 1 (0.0097 is not "0.01")."""
+    return f"{v:.{digits}f}" if abs(v) >= 1 or v == 0 else f"{v:.3g}"
+
+
 def _markdown(df: pd.DataFrame, digits: int = 2) -> str:
     cols = [str(df.index.name or "")] + [str(c) for c in df.columns]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for idx, row in df.iterrows():
-        cells = ["" if pd.isna(v) else f"{v:.{digits}f}" for v in row]
+        cells = ["" if pd.isna(v) else _number(v, digits) for v in row]
         lines.append("| " + " | ".join([str(idx), *cells]) + " |")
     return "\n".join(lines)
 

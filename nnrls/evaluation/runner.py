@@ -148,7 +148,7 @@ def evaluate(
     seed: int = 0,
     seeds: Sequence[int] | None = None,
     scheduler: str | None = None,
-    folds: int = 3,
+    folds: int | None = None,
     n_past: int = 3,
     horizon: int = 3,
     lead_ms: Sequence[float] | None = None,
@@ -162,7 +162,8 @@ def evaluate(
     """Score `methods` on `datasets` (default: all) under `protocols`.
 
     The recommended methods (``rls-paa-cv``, ``mix-cv``) are set up by a cross-validation
-    of `folds` folds of whole training trials (:mod:`~nnrls.evaluation.selection`).
+    of `folds` folds of whole training trials (default 3, 2 if `quick`;
+    :mod:`~nnrls.evaluation.selection`).
     `n_past` and `horizon` are N and M of every method (lead times 1..M); `lead_ms`
     replaces the horizon by lead times in milliseconds, converted to frames by each data
     set's frame rate (:func:`~nnrls.data.windows.leads_from_ms`). `planning_ms` adds a
@@ -285,7 +286,7 @@ def evaluate(
                 log(f"skipped {m} on {key[1]}: it does not run at lead times {list(lf)}")
     # ---- stage 2: networks (the paper's; the selection's candidates and folds)
     epochs = 5 if quick else None
-    n_folds = 2 if quick else folds
+    n_folds = folds if folds is not None else (2 if quick else 3)  # quick: 2 unless given
     wants_cv = any(m in SELECTED for m in meths)
     cached: dict[tuple[int, str], tuple[str, Selection | None]] = {}
     cand_tasks: list[tuple[tuple[int, str], str, str, tuple[Any, ...]]] = []

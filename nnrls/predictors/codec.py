@@ -263,7 +263,12 @@ def decode(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
             if tag == "tuple":
                 return tuple(items)
             cls = _resolve(n.get("class", ""), "a class")
-            return cls(*items)
+            if not (isinstance(cls, type) and issubclass(cls, tuple) and hasattr(cls, "_fields")):
+                raise CodecError(f"{n.get('class')!r} is not a named tuple")  # never called
+            try:
+                return cls(*items)
+            except TypeError as exc:
+                raise CodecError(f"a {cls.__qualname__} of the wrong length: {exc}") from exc
         if tag in ("list", "set", "frozenset", "deque"):
             if tag == "list":
                 out: Any = memo.setdefault(_id(n), [])
@@ -319,7 +324,12 @@ def decode(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
             return obj
         raise CodecError(f"an unknown tag {tag!r}")
 
-    return dec(tree)
+    try:
+        return dec(tree)
+    except RecursionError as exc:
+        raise CodecError("the file's object tree nests too deeply") from exc
+    except TypeError as exc:  # an unhashable key, a maxlen that is no number, ...
+        raise CodecError(f"a malformed part ({exc})") from exc
 
 
 def _id(n: dict[str, Any]) -> int:

@@ -233,6 +233,8 @@ def load_predictor(path: str | Path, *, allow_pickle: bool = False) -> Predictor
             for n, data in members.items()
         }
         pred = decode(json.loads(state), arrays)
+    except RecursionError:
+        raise ValueError(f"{p}: its state.json nests too deeply (an edited file)") from None
     except (CodecError, ValueError, UnicodeDecodeError) as exc:
         raise ValueError(
             f"{p} cannot be read by nnrls {_version()} (written by nnrls "
@@ -253,6 +255,13 @@ def load_predictor(path: str | Path, *, allow_pickle: bool = False) -> Predictor
     if type(label) is not int or abs(label) > 10**6:
         raise ValueError(f"{p}: the predictor's current label {label!r} is not a label")
     labels = getattr(pred, "labels", None)
+    if header.get("name", pred.name) != pred.name:
+        raise ValueError(
+            f"{p}: the header names {header.get('name')!r}, the file holds {pred.name!r}"
+        )
+    fallback = getattr(pred, "fallback_label", None)
+    if fallback is not None and (labels is None or fallback not in labels):
+        raise ValueError(f"{p}: the fallback label {fallback!r} is not in the label table")
     if header.get("labels") != (
         None if labels is None else {str(k): v for k, v in labels.items()}
     ):
@@ -308,7 +317,7 @@ def _check_runs(twin: Predictor, p: Path) -> None:
     """Forecast a straight path with `twin` (a copy): its parts must fit together."""
     labels = getattr(twin, "labels", None)
     label = next(iter(labels)) if labels else 1
-    M = twin.horizon
+    M, L = twin.horizon, twin.n_leads
     n = max(twin.n_past, twin.min_history or 0) + M + 2
     path = np.outer(np.arange(n), [0.01, 0.005, 0.0]) + np.array([0.3, 0.2, 1.0])
     try:
@@ -324,13 +333,18 @@ def _check_runs(twin: Predictor, p: Path) -> None:
             f"{p} holds a predictor that cannot forecast ({type(exc).__name__}: {exc}); "
             "the file is damaged or was edited"
         ) from exc
-    ok = res.means.shape[1:] == (3 * M,) and res.covs.shape[1:] == (3 * M, 3 * M)
-    if (
-        not ok
-        or len(res) == 0
-        or not (np.isfinite(res.means).all() and np.isfinite(res.covs).all())
-    ):
-        raise ValueError(f"{p} holds a predictor whose forecasts are not valid")
+    ok = res.means.shape[1:] == (3 * L,) and res.covs.shape[1:] == (3 * L, 3 * L)
+    ok = ok and len(res) > 0 and bool(np.isfinite(res.means).all() and np.isfinite(res.covs).all())
+    if ok:  # covariances: positive semi-definite and of sane size (a metre is 1)
+        C = 0.5 * (res.covs + res.covs.transpose(0, 2, 1))
+        scale = np.abs(C).max(axis=(1, 2), keepdims=True) + 1e-300
+        low = np.linalg.eigvalsh(C / scale).min(axis=1)
+        ok = bool((low >= -1e-9).all() and scale.max() <= 1e30)
+    if not ok:
+        raise ValueError(
+            f"{p} holds a predictor whose forecasts are not valid (not finite, or a "
+            "covariance that is not positive semi-definite): the file was edited or damaged"
+        )
 
 
 def _not_runnable(p: Path, exc: BaseException) -> str:

@@ -286,3 +286,53 @@ def test_edited_parts_that_the_codec_lets_through_are_refused(tmp_path: Path, ed
     rewrite(path, **{key: W})
     with pytest.raises(ValueError, match=r"state check|not valid|cannot forecast"):
         load_predictor(path)
+
+
+def test_a_model_with_gapped_lead_times_loads(tmp_path: Path) -> None:
+    from nnrls.data import generate_ti
+
+    pred = KalmanPredictor(horizon=(2, 5)).fit(generate_ti(trials_per_class=2, seed=0))
+    back: Any = load_predictor(pred.save(tmp_path / "m.npz"))
+    assert back.leads == (2, 5)
+    P = wiggle(3, T=30)
+    np.testing.assert_array_equal(back.run_trial(P, 1).means, pred.run_trial(P, 1).means)
+
+
+def kalman_file(tmp_path: Path) -> Path:
+    from nnrls.data import generate_ti
+
+    pred = KalmanPredictor("cv").fit(generate_ti(trials_per_class=2, seed=0))
+    return Path(pred.save(tmp_path / "k.npz"))
+
+
+@pytest.mark.parametrize(
+    "edit",
+    ["call-a-function", "deque-maxlen-text", "list-as-dict-key", "deep-nesting", "q-negative"],
+)
+def test_re_signed_edits_are_refused_without_running_anything(tmp_path: Path, edit: str) -> None:
+    path = kalman_file(tmp_path)
+    marker = tmp_path / "WRITTEN.npz"
+
+    def change(state: Any) -> Any:
+        d = state["dict"]
+        if edit == "call-a-function":  # a "named tuple" that is a function writing a file
+            d["name"] = {"$": "namedtuple", "class": "nnrls.cli:main",
+                         "v": [["benchmark", "--rounds", "1", "--out", str(marker)]]}  # fmt: skip
+        elif edit == "deque-maxlen-text":
+            d["extra"] = {"$": "deque", "id": 10**6, "v": [], "maxlen": "x"}
+        elif edit == "list-as-dict-key":
+            d["extra"] = {"$": "dict", "id": 10**6, "items": [[{"$": "list", "id": 10**6 + 1,
+                                                                "v": []}, 1]]}  # fmt: skip
+        elif edit == "deep-nesting":
+            deep: Any = 1
+            for _ in range(900):  # deeper than the decoder's recursion allows
+                deep = [deep]
+            d["extra"] = deep
+        else:
+            d["q"] = -1.0
+        return state
+
+    rewrite(path, change)
+    with pytest.raises(ValueError):
+        load_predictor(path)
+    assert not marker.exists()
