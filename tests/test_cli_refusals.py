@@ -178,16 +178,23 @@ def test_options_that_were_ignored_are_refused(
     assert not (tmp_path / "o").exists()
 
 
-def test_predict_never_writes_over_its_inputs(
-    data_csv: Path,
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
-) -> None:
+@pytest.fixture
+def kalman_model(data_csv: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """kalman-cv trained on `data_csv` by the command line (a private cache)."""
     monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
     model = tmp_path / "m.npz"
     assert main(["train", "--data", str(data_csv), "--fps", "20", "--method", "kalman-cv",
                  "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    return model
+
+
+def test_predict_never_writes_over_its_inputs(
+    data_csv: Path,
+    tmp_path: Path,
+    kalman_model: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    model = kalman_model
     data, saved = data_csv.read_bytes(), model.read_bytes()
     base = ["predict", "--model", str(model), "--data", str(data_csv), "--fps", "20"]
     assert main([*base, "--out", str(data_csv)]) == 2
@@ -212,13 +219,10 @@ def test_benchmark_bounds_its_rounds_and_checks_its_output_first(
 def test_predict_uses_the_models_rate_only_where_the_file_has_none(
     data_csv: Path,
     tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
+    kalman_model: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
-    model = tmp_path / "m.npz"
-    assert main(["train", "--data", str(data_csv), "--fps", "20", "--method", "kalman-cv",
-                 "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    model = kalman_model
     capsys.readouterr()
     t10 = csv_with_t(tmp_path / "t10.csv", fps=10.0)  # its t column says 10 fps
     assert main(["predict", "--model", str(model), "--data", str(t10), "--quiet",
