@@ -99,11 +99,17 @@ def check_trials(ts: Any, minimum: int, what: str, args: argparse.Namespace) -> 
     """Refuse fewer than `minimum` trials, or trials none of which holds one window and
     its target, with the remedy (``--segment``, a shorter history or lead)."""
     need = need_frames(args)
+    if len(ts) == 0:
+        raise UsageError(
+            f"no trial of {args.data} holds a valid frame (see the warnings above: check the "
+            "unit, metres, with --unit, and the columns)"
+        )
     folds = getattr(args, "folds", None)
     if folds is not None and folds > len(ts):
         raise UsageError(
             f"--folds {folds} needs at least {folds} trials (each fold holds whole ones), "
-            f"{args.data} holds {_plural(len(ts), 'trial')}: give fewer folds"
+            f"{args.data} holds {_plural(len(ts), 'trial')}: give fewer folds (2 at the "
+            "least), more recordings, or cut them into segments with --segment SECONDS"
         )
     if len(ts) >= minimum:
         longest_trial = max(len(t) for t in ts)
