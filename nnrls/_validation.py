@@ -203,17 +203,16 @@ def as_finite_array(
         raise ValueError(
             f"{name} must have shape {_shape_text(shape)}, got shape {_shape_text(arr.shape)}"
         )
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    if not (np.abs(arr) <= limit).all():
-        big = float(np.max(np.abs(arr)))
-        raise ValueError(f"{name} must be finite with magnitude at most {limit:g}, got {big:g}")
+    check_magnitude(name, arr, limit=limit)
     return arr
 
 
-def check_magnitude(name: str, arr: Any, *, allow_nan: bool = False) -> None:
+def check_magnitude(
+    name: str, arr: Any, *, allow_nan: bool = False, limit: float = MAX_MAGNITUDE
+) -> None:
     """Raise ValueError unless every entry of the float array `arr` is finite with
-    magnitude at most :data:`MAX_MAGNITUDE` (NaN allowed if `allow_nan`: missing values).
+    magnitude at most `limit`, default :data:`MAX_MAGNITUDE` (NaN allowed if `allow_nan`:
+    missing values).
 
     The one check of finite magnitude for every number that enters a filter, predictor,
     reader or model file.
@@ -231,16 +230,14 @@ def check_magnitude(name: str, arr: Any, *, allow_nan: bool = False) -> None:
     ValueError: z must be finite (no NaN or inf)
     """
     a = np.abs(arr)
-    if (a <= MAX_MAGNITUDE).all():
+    if (a <= limit).all():
         return
-    if allow_nan and (np.isnan(a) | (a <= MAX_MAGNITUDE)).all():
+    if allow_nan and (np.isnan(a) | (a <= limit)).all():
         return
     if (not allow_nan and np.isnan(a).any()) or np.isinf(a).any():
         raise ValueError(f"{name} must be finite (no NaN or inf)")
     big = float(np.nanmax(a))
-    raise ValueError(
-        f"{name} must be finite with magnitude at most {MAX_MAGNITUDE:g}, got {big:g}"
-    )
+    raise ValueError(f"{name} must be finite with magnitude at most {limit:g}, got {big:g}")
 
 
 def as_finite_vector(name: str, value: Any, n: int, *, copy: bool = True) -> FloatArray:
@@ -410,11 +407,8 @@ def as_covariance(
             f"{name} must be a scalar, a ({dim},) vector or a ({dim}, {dim}) matrix, "
             f"got shape {_shape_text(arr.shape)}"
         )
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    check_magnitude(name, arr, limit=limit)
     scale = max(1.0, float(np.max(np.abs(arr))))
-    if scale > limit:
-        raise ValueError(f"{name} must be finite with magnitude at most {limit:g}, got {scale:g}")
     if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-12 * scale):
         raise ValueError(f"{name} must be symmetric")
     arr = 0.5 * (arr + arr.T)

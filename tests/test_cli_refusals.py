@@ -189,10 +189,7 @@ def kalman_model(data_csv: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 
 
 def test_predict_never_writes_over_its_inputs(
-    data_csv: Path,
-    tmp_path: Path,
-    kalman_model: Path,
-    capsys: pytest.CaptureFixture[str],
+    data_csv: Path, tmp_path: Path, kalman_model: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     model = kalman_model
     data, saved = data_csv.read_bytes(), model.read_bytes()
@@ -217,12 +214,9 @@ def test_benchmark_bounds_its_rounds_and_checks_its_output_first(
 
 
 def test_predict_uses_the_models_rate_only_where_the_file_has_none(
-    data_csv: Path,
-    tmp_path: Path,
-    kalman_model: Path,
-    capsys: pytest.CaptureFixture[str],
+    data_csv: Path, tmp_path: Path, kalman_model: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    model = kalman_model
+    model = kalman_model  # trained at 20 fps
     capsys.readouterr()
     t10 = csv_with_t(tmp_path / "t10.csv", fps=10.0)  # its t column says 10 fps
     assert main(["predict", "--model", str(model), "--data", str(t10), "--quiet",

@@ -113,6 +113,15 @@ def _label_map(
 FPS_RANGE = (1e-3, 1e6)
 
 
+def same_rate(a: float, b: float) -> bool:
+    """Whether two frame rates agree within 0.1 % (a BVH ``Frame Time: 0.0333333`` is 30).
+
+    >>> same_rate(30.00003, 30.0), same_rate(25.0, 30.0)
+    (True, False)
+    """
+    return abs(a - b) <= 1e-3 * max(abs(a), abs(b))
+
+
 def check_fps(fps: Any, name: str = "fps") -> float:
     """A frame rate within :data:`FPS_RANGE`, or a TypeError/ValueError naming it.
 
@@ -272,7 +281,7 @@ def from_pandas(
             known = np.isfinite(t)
             at = np.flatnonzero(known).astype(float)
             rate, irregular = _regular(t[known], at, tid, resample)
-            if fps is not None and abs(rate - fps) > 1e-3 * max(rate, fps):
+            if fps is not None and not same_rate(rate, fps):
                 raise ValueError(
                     f"trial {tid!r}: fps={fps:g} was given but its t column says {rate:.6g} "
                     "fps: drop one of the two (the t column, or --fps)"

@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from .._validation import check_range
-from .readers import _label_map, read_asf_amc, read_bvh, read_bvh_joints, read_csv
+from .readers import _label_map, read_asf_amc, read_bvh, read_bvh_joints, read_csv, same_rate
 from .trajectory import Trajectory, TrajectorySet
 
 __all__ = ["SUFFIXES", "Recordings", "read_recordings", "same_rate", "sha256", "split_segments"]
@@ -65,15 +65,6 @@ class Recordings:
 
     trajectories: TrajectorySet
     files: tuple[Path, ...]
-
-
-def same_rate(a: float, b: float) -> bool:
-    """Whether two frame rates agree within 0.1 % (a BVH ``Frame Time: 0.0333333`` is 30).
-
-    >>> same_rate(30.00003, 30.0), same_rate(25.0, 30.0)
-    (True, False)
-    """
-    return abs(a - b) <= 1e-3 * max(abs(a), abs(b))
 
 
 def sha256(path: Path) -> str:

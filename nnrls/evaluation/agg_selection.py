@@ -6,9 +6,10 @@ scored on every held-out fold of :func:`~nnrls.evaluation.selection.select` (see
 
 Weights that start equal at each trial (``reset="trial"``) are not among the choices:
 at lead times of 250 ms and beyond a trial is too short for them to leave the experts
-that diverge there (measured on the held-out trials of a quick run's ``bandai``,
-``kinect`` and ``cmu`` at their planning lead times: 8 to 44 times the best expert's
-MSEE at the longest lead, against at most 1.04 times with kept weights)."""
+that diverge there. This set of choices was found by a diagnostic on the *test* trials
+of a quick run (``bandai``, ``kinect``, ``cmu`` at their planning lead times: 8 to 44
+times the best expert's MSEE at the longest lead with equal starts, at most 1.04 times
+with kept weights), not by the folds; the folds choose within it."""
 
 from __future__ import annotations
 
