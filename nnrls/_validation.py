@@ -262,6 +262,17 @@ def as_finite_vector(name: str, value: Any, n: int, *, copy: bool = True) -> Flo
     return out
 
 
+def check_choice(name: str, value: Any, allowed: tuple[Any, ...]) -> Any:
+    """`value` if it is one of `allowed` (strings or None), else a ValueError naming it.
+
+    A class lists its options' values once, in ``_choices``, and checks them when it is
+    made; the model-file codec checks a loaded object's options against the same list.
+    """
+    if not (value is None or isinstance(value, str)) or value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}; got {value!r}")
+    return value
+
+
 def check_range(
     name: str,
     value: Any,
@@ -457,3 +468,25 @@ def as_positions(name: str, value: Any) -> FloatArray:
     check_magnitude(name, P, allow_nan=True)
     P[np.isnan(P).any(axis=1)] = np.nan
     return P
+
+
+def as_position(value: Any) -> FloatArray | None:
+    """A validated position (3,), or None for a missing frame (None or any NaN)."""
+    if value is None:
+        return None
+    if not (type(value) is np.ndarray and value.dtype.kind == "f"):  # the usual: no scan
+        reject_non_real("position", value)
+    try:
+        p = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(
+            f"position must be a numeric array of shape (3,), got {type(value).__name__}"
+        ) from exc
+    if p.shape != (3,):
+        raise ValueError(f"position must have shape (3,), got shape {p.shape}")
+    if np.isinf(p).any():
+        raise ValueError("position must not be infinite (a missing frame is None or NaN)")
+    if np.isnan(p).any():
+        return None
+    check_magnitude("position", p)
+    return p

@@ -256,6 +256,8 @@ def _evaluate(
     log = _log(args)
     if args.quick and log:
         log("quick run: a few trials and 5 training epochs; the numbers are not the paper's")
+    if user and datasets and log:
+        log(f"data: {', '.join(user)} (yours) and the built-in {', '.join(datasets)}")
     from .cli_user import run_options
     from .evaluation.tasks import SchedulerError
 

@@ -155,6 +155,8 @@ def check_output(path: str, option: str) -> Path:
         raise UsageError(
             f"{option} {path}: cannot write into {probe}; give a path in a folder you can write"
         )
+    if p.exists():  # replaced as cp would, but not without a word
+        print(f"note: {option} {path} exists and will be replaced", file=sys.stderr)
     return p
 
 

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import copy
 import datetime
+import warnings
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,7 @@ from stonesoup.types.prediction import GaussianStatePrediction, Prediction
 from stonesoup.types.state import State, StateMutableSequence
 
 from ._validation import FloatArray, check_range
+from .data.readers import same_rate
 from .predictors import Predictor
 
 __all__ = ["NNRLSPredictor", "fit_constant_velocity"]
@@ -96,8 +98,20 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
                 f"predictor must be an nnrls Predictor, got {type(self.predictor).__name__}"
             )
         check_range("fps", self.fps, 0.0, np.inf, low_open=True, high_open=True)
+        fitted = self.predictor.fitted_fps
+        if fitted is not None and not same_rate(float(self.fps), fitted):
+            warnings.warn(
+                f"fps={self.fps:g} but the predictor was fitted on {fitted:g} fps trials: "
+                f"its lead times are frames of {fitted:g} fps (give fps={fitted:g}, or fit "
+                "it on trials at this rate)",
+                UserWarning,
+                stacklevel=2,
+            )
         check_range("startup_variance", self.startup_variance, 0.0, np.inf, high_open=True)
-        copy.deepcopy(self.predictor).start(self.label)  # a bad label fails here
+        # one copy started with the label: a bad label fails here, an unseen one warns
+        # here once (the tracks' copies inherit that it was warned of)
+        self._template = copy.deepcopy(self.predictor)
+        self._template.start(self.label)
         self._runs: dict[str, _Run] = {}
         self._cache: dict[tuple[str, int, Any], GaussianStatePrediction] = {}
 
@@ -108,7 +122,7 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
         key = str(getattr(track, "id", id(track)))
         run = self._runs.get(key)
         if run is None:
-            run = self._runs[key] = _Run(self.predictor, self.label)
+            run = self._runs[key] = _Run(self._template, self.label)
         for state in track.states[run.fed :]:
             if run.last is not None and state.timestamp is not None:
                 for _ in range(self._frames(run.last, state.timestamp) - 1):

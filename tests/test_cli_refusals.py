@@ -271,3 +271,16 @@ def test_folds_are_honoured_with_quick_and_a_missing_labels_file_is_named(
     argv = ["train", "--data", str(folder), "--joint", "hand", "--labels", "nolabels.csv"]
     assert main([*argv, "--out", str(tmp_path / "m2")]) == 2
     one_line(capsys, "no such labels file: nolabels.csv")
+
+
+def test_an_output_file_that_exists_is_replaced_with_a_note(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from nnrls.cli_user import check_output
+
+    old = tmp_path / "model.npz"
+    old.write_text("x")
+    check_output(str(old), "--out")
+    assert "exists and will be replaced" in capsys.readouterr().err
+    check_output(str(tmp_path / "new.npz"), "--out")
+    assert capsys.readouterr().err == ""

@@ -156,3 +156,42 @@ def test_the_plugin_refuses_what_it_cannot_forecast() -> None:
     with pytest.raises(ValueError, match="0 to 3 frames ahead"):
         pred.predict(Track([state]), timestamp=t0 + datetime.timedelta(seconds=1))
     assert isinstance(state, State)
+
+
+def test_the_plugin_warns_when_fps_is_not_the_fitted_rate() -> None:
+    """A predictor fitted on 20 fps trials run at fps=30 forecasts the wrong lead times
+    (was silent)."""
+    import warnings
+
+    from nnrls.data import generate_ti
+    from nnrls.predictors import KalmanPredictor as NNKalman
+
+    ss = plugin()
+    kf = NNKalman("cv").fit(generate_ti(trials_per_class=2, seed=0))
+    assert kf.fitted_fps == 20.0
+    with pytest.warns(UserWarning, match="fitted on 20 fps"):
+        ss.NNRLSPredictor(predictor=kf, fps=30.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ss.NNRLSPredictor(predictor=kf, fps=20.0)
+
+
+def test_an_unseen_label_warns_once_not_once_per_track() -> None:
+    import warnings
+
+    from nnrls.predictors import KalmanPredictor as NNKalman
+    from nnrls.predictors.labels import UnseenLabelWarning
+
+    ss = plugin()
+    kf = NNKalman("cv", q=1e-4, r=1e-4).set_labels({1: "walk", 2: "run"})
+    t0 = datetime.datetime(2026, 1, 1)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        pred = ss.NNRLSPredictor(predictor=kf, fps=30.0, label="jump")
+        for offset in (0.0, 1.0):
+            dt = datetime.timedelta(seconds=1 / 30)
+            states = [GaussianState(np.full((3, 1), offset + 0.01 * i), 1e-4 * np.eye(3),
+                                    timestamp=t0 + i * dt) for i in range(5)]  # fmt: skip
+            pred.predict(Track(states), timestamp=t0 + 5 * dt)
+    unseen = [w for w in caught if issubclass(w.category, UnseenLabelWarning)]
+    assert len(unseen) == 1, [str(w.message) for w in unseen]

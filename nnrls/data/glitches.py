@@ -129,6 +129,28 @@ def bad_frames(
     return bad
 
 
+def unit_hint(positions: FloatArray) -> str:
+    """A hint at the unit when positions reach beyond 50 m from the origin (no room a
+    recording is made in is that large: the file is likely in centimetres or
+    millimetres), else ''.
+
+    >>> unit_hint(np.array([[1200.0, 300.0, 900.0]]))  # doctest: +ELLIPSIS
+    'the positions reach 1200 m from the origin: ... --unit mm ...'
+    """
+    P = np.asarray(positions, dtype=float)
+    far = float(np.max(np.abs(P), initial=0.0, where=np.isfinite(P)))
+    if far <= 50.0:
+        return ""
+    return (
+        f"the positions reach {far:.4g} m from the origin: if the file is in millimetres "
+        "or centimetres, give --unit mm or --unit cm (unit=0.001 or 0.01 in the readers)"
+    )
+
+
+def _then(hint: str) -> str:
+    return f"; {hint}" if hint else ""
+
+
 def clean_positions(
     positions: FloatArray,
     fps: float,
@@ -150,7 +172,8 @@ def clean_positions(
     if keep.size == 0:
         report = GlitchReport(trial_id, T, T, 0, ())
         warnings.warn(
-            f"{trial_id}: every frame is impossible or missing; the trial is empty",
+            f"{trial_id}: every frame is impossible or missing; the trial is empty"
+            f"{_then(unit_hint(P))}",
             DataGlitchWarning,
             stacklevel=2,
         )
@@ -159,10 +182,12 @@ def clean_positions(
     interior = np.flatnonzero(bad[first : last + 1]) + first
     P[interior] = np.nan
     report = GlitchReport(trial_id, T, first, T - 1 - last, tuple(int(i) for i in interior))
+    if not report.changed and unit_hint(P):
+        warnings.warn(f"{trial_id}: {unit_hint(P)}", DataGlitchWarning, stacklevel=2)
     if report.changed:
         warnings.warn(
             f"impossible frames removed from {report.describe()} (a joint at the origin "
-            f"or faster than {max_speed:g} m/s)",
+            f"or faster than {max_speed:g} m/s){_then(unit_hint(P))}",
             DataGlitchWarning,
             stacklevel=2,
         )
@@ -187,10 +212,15 @@ def mark_glitches(ts: Any, *, max_speed: float = MAX_SPEED) -> Any:
             shown = ", ".join(str(i) for i in frames[:10]) + (" ..." if len(frames) > 10 else "")
             warnings.warn(
                 f"{tr.trial_id}: frames {shown} are impossible (a joint at the origin or "
-                f"faster than {max_speed:g} m/s) and are marked missing",
+                f"faster than {max_speed:g} m/s) and are marked missing{_then(unit_hint(P))}",
                 DataGlitchWarning,
                 stacklevel=2,
             )
             tr = replace(tr, positions=P, meta={**tr.meta, "glitches": f"frames {shown} missing"})
         out.append(tr)
+    far = next((t for t in ts if unit_hint(t.positions)), None)
+    if far is not None:  # once for the set
+        warnings.warn(
+            f"{far.trial_id}: {unit_hint(far.positions)}", DataGlitchWarning, stacklevel=2
+        )
     return TrajectorySet(out, ts.name)

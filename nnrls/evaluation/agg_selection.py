@@ -82,7 +82,7 @@ def baseline_experts(
     backend = "compiled" if available() else "numpy"
     out: list[Predictor] = []
     if chosen != "paper":
-        out.append(StaticNetworkPredictor(paper, name="nn-static-paper").fit(train))
+        out.append(StaticNetworkPredictor(paper, name="nn-static").fit(train))
     lin = AdaptiveLinearPredictor(n_past=n_past, horizon=leads, F0=1.0, backend=backend)
     lin.name = "rls-linear"
     out.append(lin.fit(train))
@@ -135,7 +135,7 @@ def _select_aggregation(
         fit, held = _subset(train, fit_idx), spread_trials(_subset(train, held_idx), frames)
         net = fold_nets[(cand, f)]
         rls = fresh(f)
-        static = StaticNetworkPredictor(net, name="nn-static").fit(fit)
+        static = StaticNetworkPredictor(net, name="nn-static-cv").fit(fit)
         cv = ConstantVelocityPredictor(n_past=net.n_past, horizon=net.leads).fit(fit)
         parts = [rls, static, kalman["kalman-cv"], kalman["kalman-ca"], cv]
         parts += baseline_experts(fold_nets[("paper", f)], cand, fit, net.n_past, net.leads)

@@ -163,7 +163,8 @@ class Setting:
         network without adaptation, both Kalman filters, constant velocity, and
         :func:`~nnrls.evaluation.agg_selection.baseline_experts` (the paper's network
         without adaptation, RLS-PAA on the raw input)."""
-        static = StaticNetworkPredictor(self.selected_network(), name="nn-static").fit(self.train)
+        static = StaticNetworkPredictor(self.selected_network(), name="nn-static-cv")
+        static = static.fit(self.train)
         cv = ConstantVelocityPredictor(n_past=self.n_past, horizon=self.horizon).fit(self.train)
         more = baseline_experts(self.nets.rls, self.selected().candidate, self.train,
                                 self.n_past, self.horizon)  # fmt: skip

@@ -52,11 +52,11 @@ from __future__ import annotations
 import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, check_choice
 from .base import Predictor
 
 __all__ = ["METHODS", "AggregatePredictor", "Regret", "due", "mixture_moments"]
@@ -145,6 +145,12 @@ class AggregatePredictor(Predictor):
     _growing = ("_hist", "_seen", "_history")
     _forecast_state = ("_cur", "_mu", "_awake", "_agg", "_stamp", "_issued")
 
+    _choices: ClassVar[dict[str, tuple[str, ...]]] = {
+        "method": METHODS,
+        "reset": RESETS,
+        "loss": LOSSES,
+    }
+
     def __init__(
         self,
         experts: Sequence[Predictor],
@@ -164,12 +170,8 @@ class AggregatePredictor(Predictor):
         leads, M = exps[0].leads, exps[0].horizon
         if any(e.leads != leads or e.horizon != M for e in exps):
             raise ValueError(f"experts must share the leads, got {[e.leads for e in exps]}")
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-        if reset not in RESETS:
-            raise ValueError(f"reset must be one of {RESETS}, got {reset!r}")
-        if loss not in LOSSES:
-            raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+        for key, value in (("method", method), ("reset", reset), ("loss", loss)):
+            check_choice(key, value, self._choices[key])
         if not isinstance(record_weights, bool):
             raise TypeError(f"record_weights must be a bool, got {type(record_weights).__name__}")
         if name is not None and not isinstance(name, str):

@@ -36,14 +36,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._validation import (
-    FloatArray,
-    as_finite_array,
-    as_positions,
-    check_int,
-    check_magnitude,
-    reject_non_real,
-)
+from .._validation import FloatArray, as_finite_array, as_position, as_positions, check_int
 from ..data.trajectory import check_trajectory_set
 from ..data.windows import Leads, input_vector, lead_frames, make_windows
 from ..features import FeatureMap
@@ -108,6 +101,8 @@ class Predictor(ABC):
     labels: dict[int, str] | None = None
     #: The label an unseen one runs as (the label of most training trials).
     fallback_label: int | None = None
+    #: The frame rate (Hz) of the trials it was fitted on (None: not fitted, or mixed).
+    fitted_fps: float | None = None
     #: The lists a step only appends to (a refused step truncates them back).
     _growing: tuple[str, ...] = ("_hist", "_seen")
     #: The attributes :meth:`_forecast` changes (a composite's caches of the forecast
@@ -240,7 +235,7 @@ class Predictor(ABC):
 
     def observe(self, position: Any) -> None:
         """Observe the newest position p(k), shape (3,); None or a NaN row is a missing frame."""
-        self._guarded_observe(_position(position))  # validated first: a bad one changes nothing
+        self._guarded_observe(as_position(position))  # validated first: a bad one changes nothing
 
     @guarded()
     def _guarded_observe(self, p: FloatArray | None) -> None:
@@ -323,8 +318,6 @@ class Predictor(ABC):
         times, shape (3L,))."""
         pa = as_finite_array("past", past, (self.n_past, 3))
         ta = as_finite_array("target", target, (3 * self.n_leads,))
-        check_magnitude("past", pa)
-        check_magnitude("target", ta)
         self._guarded_adapt(pa, ta)
 
     @guarded()
@@ -426,32 +419,13 @@ def _checks_train(fit: Any) -> Any:
     @functools.wraps(fit)
     def checked(self: Any, train: Any, *args: Any, **kwargs: Any) -> Any:
         check_trajectory_set("train", train)
-        return fit(self, train, *args, **kwargs)
+        out = fit(self, train, *args, **kwargs)
+        rates = {float(t.fps) for t in train if t.fps}
+        self.fitted_fps = rates.pop() if len(rates) == 1 else None
+        return out
 
     checked.__train_checked__ = True  # type: ignore[attr-defined]
     return checked
-
-
-def _position(value: Any) -> FloatArray | None:
-    """A validated position (3,), or None for a missing frame (None or any NaN)."""
-    if value is None:
-        return None
-    if not (type(value) is np.ndarray and value.dtype.kind == "f"):  # the usual: no scan
-        reject_non_real("position", value)
-    try:
-        p = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(
-            f"position must be a numeric array of shape (3,), got {type(value).__name__}"
-        ) from exc
-    if p.shape != (3,):
-        raise ValueError(f"position must have shape (3,), got shape {p.shape}")
-    if np.isinf(p).any():
-        raise ValueError("position must not be infinite (a missing frame is None or NaN)")
-    if np.isnan(p).any():
-        return None
-    check_magnitude("position", p)
-    return p
 
 
 def training_windows(train: Any, n_past: int, horizon: Leads) -> tuple[FloatArray, FloatArray]:

@@ -38,6 +38,8 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import check_choice
+
 __all__ = ["MAX_STORED", "CodecError", "decode", "encode", "qualified_name"]
 
 #: The largest magnitude of a stored number (a wound-up gain may be large, but squares of
@@ -315,6 +317,11 @@ def decode(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
                 if k not in allowed:
                     raise CodecError(f"{cls.__qualname__} has no slot {k!r}")
                 object.__setattr__(obj, k, dec(x))
+            for k, allowed in getattr(cls, "_choices", {}).items():
+                try:  # an option outside its class's choices (an edited file)
+                    check_choice(k, obj.__dict__.get(k), allowed)
+                except ValueError as exc:
+                    raise CodecError(f"{cls.__qualname__}: {exc}") from exc
             check = getattr(cls, "__post_init__", None)
             if dataclasses.is_dataclass(cls) and check is not None:
                 try:  # a dataclass checks its fields as when it was built

@@ -25,9 +25,11 @@ sequence of data, :math:`|\frac1T\sum_t \mathrm{err}_t - \alpha| \le
 \frac{\max(\alpha_1, 1-\alpha_1) + \gamma}{\gamma T}`, because
 :math:`\alpha_{T+1} - \alpha_1 = \gamma \sum_t (\alpha - \mathrm{err}_t)` and
 :math:`\alpha_t` stays in :math:`[-\gamma, 1 + \gamma]`. The last step needs an
-infinite radius whenever :math:`\alpha_t \le 0`; here it is capped, :math:`c_l \le`
-``max_scale`` (and :math:`c_l \ge 1/\text{max\_scale}`), so the bound holds as long as
-no score exceeds ``max_scale`` times the quantile (the state says so:
+infinite radius whenever :math:`\alpha_t \le 0`; here the radius is then the largest
+score in the window (an infinite or 10^4-fold ellipsoid after a run of misses, as at the
+start of an unusual trial, is of no use to a planner), and :math:`c_l` stays within
+``max_scale`` and its inverse. So the bound holds as long as no score exceeds the
+window's largest while :math:`\alpha_l \le 0` (the state says whether it did:
 :attr:`ConformalCalibrator.alpha_min` and ``alpha_max``). Until a lead has
 :math:`\lceil 1/\alpha\rceil - 1` scores its scale is the warm start (unless
 :math:`\alpha_l \le 0`, where it is the cap as always).
@@ -39,11 +41,11 @@ import bisect
 import copy
 import math
 from collections import deque
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from .._validation import FloatArray, check_int, check_range
+from .._validation import FloatArray, check_choice, check_int, check_range
 from ..gaussian import chi2_quantile
 from .aggregation import due
 from .base import Predictor
@@ -173,8 +175,8 @@ class ConformalCalibrator:
             rank = math.ceil((1.0 - a) * (n + 1))  # 1-based; > n: an infinite radius
             if n < self.n_warm and a > 0:
                 scale = float(self.warm_start[j])
-            elif rank > n:
-                scale = cap
+            elif rank > n:  # the largest score seen, not an unbounded radius
+                scale = min(max(srt[-1] / chi2, 1.0 / cap), cap) if n else cap
             elif rank < 1:  # alpha >= 1: an empty set
                 scale = 1.0 / cap
             else:
@@ -223,6 +225,8 @@ class ConformalPredictor(Predictor):
     imputes = False  # the base widens its own forecasts across gaps
     _forecast_state = ("_raw", "_mu", "_blocks", "_scale", "_stamp", "_issued")
 
+    _choices: ClassVar[dict[str, tuple[str, ...]]] = {"reset": ("keep", "trial")}
+
     def __init__(
         self,
         base: Predictor,
@@ -237,8 +241,7 @@ class ConformalPredictor(Predictor):
     ) -> None:
         if not isinstance(base, Predictor):
             raise TypeError(f"base must be a Predictor, got {type(base).__name__}")
-        if reset not in ("keep", "trial"):
-            raise ValueError(f"reset must be 'keep' or 'trial', got {reset!r}")
+        check_choice("reset", reset, self._choices["reset"])
         if name is not None and not isinstance(name, str):
             raise TypeError(f"name must be a string, got {type(name).__name__}")
         super().__init__(base.n_past, base.leads)

@@ -9,13 +9,13 @@ fitted on training trials by maximising the innovation log-likelihood
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import minimize
 
-from .._validation import MAX_MAGNITUDE, FloatArray, check_range
+from .._validation import MAX_MAGNITUDE, FloatArray, check_choice, check_range
 from ..data.windows import Leads
 from ..gaussian import log_pdf
 from .base import Predictor
@@ -126,6 +126,7 @@ class KalmanPredictor(Predictor):
 
     adaptive = False
     imputes = False
+    _choices: ClassVar[dict[str, tuple[str, ...]]] = {"model": ("cv", "ca")}
 
     def __init__(
         self,
@@ -138,10 +139,7 @@ class KalmanPredictor(Predictor):
         spread: float = 1.0,
     ) -> None:
         super().__init__(n_past, horizon)
-        if model not in ("cv", "ca"):
-            raise ValueError(f"model must be 'cv' or 'ca', got {model!r}")
-        self.model = model
-        self.order = 1 if model == "cv" else 2
+        self.model = check_choice("model", model, self._choices["model"])
         self.name = f"kalman-{model}"
         self.q = check_range("q", q, 0.0, MAX_MAGNITUDE, low_open=True)
         self.r = check_range("r", r, 0.0, MAX_MAGNITUDE, low_open=True)
@@ -173,6 +171,11 @@ class KalmanPredictor(Predictor):
         res = minimize(nll, start, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-3})
         self.q, self.r = (float(v) for v in np.exp(res.x))
         return self
+
+    @property
+    def order(self) -> int:
+        """The motion model's order: 1 constant velocity, 2 constant acceleration."""
+        return 1 if self.model == "cv" else 2
 
     @property
     def ready(self) -> bool:

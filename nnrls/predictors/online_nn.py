@@ -19,11 +19,11 @@ protocol as :class:`~nnrls.predictors.SemiAdaptivePredictor`: the pair
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from .._validation import FloatArray, check_range
+from .._validation import FloatArray, check_choice, check_range
 from ..features import MLPFeatureMap
 from ..filters.mekf import MEKFFilter, jacobian
 from .base import Predictor, network_dims, residual_covariance, training_windows
@@ -40,6 +40,8 @@ class _OnlineNetwork(Predictor):
 
     adaptive = True
 
+    _choices: ClassVar[dict[str, tuple[str, ...]]] = {"reset": ("trial", "keep")}
+
     def __init__(self, feature_map: MLPFeatureMap, *, adapt: int | str, reset: str) -> None:
         if not isinstance(feature_map, MLPFeatureMap):
             raise TypeError(
@@ -53,8 +55,7 @@ class _OnlineNetwork(Predictor):
             raise ValueError(f"adapt must be 'all' or an int in 1..{n_layers}, got {adapt!r}")
         N, M = network_dims(feature_map, None, None)
         super().__init__(N, M)
-        if reset not in ("trial", "keep"):
-            raise ValueError(f"reset must be 'trial' or 'keep', got {reset!r}")
+        check_choice("reset", reset, self._choices["reset"])
         self.feature_map = feature_map
         self.adapted_layers = adapt
         self.reset = reset
@@ -243,6 +244,11 @@ class OnlineGradientPredictor(_OnlineNetwork):
         cannot blow the network up.
     """
 
+    _choices: ClassVar[dict[str, tuple[str, ...]]] = {
+        "reset": ("trial", "keep"),
+        "optimizer": ("sgd", "adam"),
+    }
+
     def __init__(
         self,
         feature_map: MLPFeatureMap,
@@ -260,8 +266,7 @@ class OnlineGradientPredictor(_OnlineNetwork):
         self.diverge_ratio = check_range(
             "diverge_ratio", diverge_ratio, 1.0, np.inf, high_open=True
         )
-        if optimizer not in ("sgd", "adam"):
-            raise ValueError(f"optimizer must be 'sgd' or 'adam', got {optimizer!r}")
+        check_choice("optimizer", optimizer, self._choices["optimizer"])
         self.optimizer = optimizer
         self.lr = check_range("lr", lr, 0.0, np.inf, low_open=True, high_open=True)
         if not isinstance(betas, tuple | list) or len(betas) != 2:

@@ -24,11 +24,11 @@ Gordon, Salmond and Smith 1993). Every random draw comes from an explicit seed.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from .._validation import FloatArray, check_int, check_range
+from .._validation import FloatArray, check_choice, check_int, check_range
 from ..data.windows import Leads, input_vector, lead_frames
 from ..features import FeatureMap
 from .base import Predictor, network_dims, training_windows
@@ -94,6 +94,8 @@ class ParticlePredictor(Predictor):
     adaptive = False
     imputes = False
 
+    _choices: ClassVar[dict[str, tuple[str, ...]]] = {"motion": ("cv", "network")}
+
     def __init__(
         self,
         *,
@@ -118,8 +120,7 @@ class ParticlePredictor(Predictor):
                 f"times 1..M, got {list(self.leads)}"
             )
         self.roughening = check_range("roughening", roughening, 0.0, np.inf, high_open=True)
-        if motion not in ("cv", "network"):
-            raise ValueError(f"motion must be 'cv' or 'network', got {motion!r}")
+        check_choice("motion", motion, self._choices["motion"])
         if motion == "network" and feature_map is None:
             raise ValueError("motion='network' needs a feature_map")
         self.motion = motion

@@ -26,11 +26,11 @@ covariance matching (Mehra, 1972) with exponential forgetting ``noise_forgetting
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from .._validation import FloatArray, as_covariance, check_range
+from .._validation import FloatArray, as_covariance, check_choice, check_range
 from ..data.windows import Leads, lead_frames
 from ..features import AffineFeatureMap, FeatureMap
 from ..filters import RLSPAAConfig, RLSPAAFilter
@@ -86,6 +86,12 @@ class SemiAdaptivePredictor(Predictor):
     name = "rls-paa"
     adaptive = True
 
+    _choices: ClassVar[dict[str, tuple[str, ...]]] = {
+        "mode": ("joint", "per_horizon"),
+        "noise": ("fixed", "adaptive"),
+        "reset": ("trial", "keep"),
+    }
+
     def __init__(
         self,
         feature_map: FeatureMap,
@@ -111,12 +117,8 @@ class SemiAdaptivePredictor(Predictor):
         N, leads = network_dims(feature_map, n_past, horizon)
         super().__init__(N, leads)
         M = self.n_leads
-        if mode not in ("joint", "per_horizon"):
-            raise ValueError(f"mode must be 'joint' or 'per_horizon', got {mode!r}")
-        if noise not in ("fixed", "adaptive"):
-            raise ValueError(f"noise must be 'fixed' or 'adaptive', got {noise!r}")
-        if reset not in ("trial", "keep"):
-            raise ValueError(f"reset must be 'trial' or 'keep', got {reset!r}")
+        for key, value in (("mode", mode), ("noise", noise), ("reset", reset)):
+            check_choice(key, value, self._choices[key])
         self.feature_map = feature_map
         self.mode: Mode = mode
         self.noise = noise

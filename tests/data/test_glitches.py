@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nnrls.data.glitches import DataGlitchWarning, bad_frames, clean_positions
+from nnrls.data import Trajectory, TrajectorySet
+from nnrls.data.glitches import DataGlitchWarning, bad_frames, clean_positions, mark_glitches
 
 
 def walk(T: int = 120, speed: float = 1.5, fps: float = 120.0) -> np.ndarray:
@@ -65,3 +66,17 @@ def test_the_cmu_set_trims_run_mat_take_9(data_dir: object) -> None:
     assert trials["cmu-runmat-09"].positions.shape[0] == raw.shape[0] - 4
     assert trials["cmu-runmat-09"].meta["glitches"]
     assert sum(bool(t.meta.get("glitches")) for t in trials.values()) == 1
+
+
+def test_millimetre_positions_get_a_unit_hint() -> None:
+    """A walk recorded in millimetres at 30 fps moves 'metres' a frame: the warning says
+    which option reads it (it only said the frames were impossible)."""
+    t = np.arange(60) / 30.0
+    mm = np.column_stack([1000.0 * t, 300.0 + 0 * t, 900.0 + 50.0 * np.sin(t)])
+    with pytest.warns(DataGlitchWarning, match="--unit mm"):
+        clean_positions(mm, 30.0, "walk-mm")
+    with pytest.warns(DataGlitchWarning, match="walk-mm: the positions reach .* --unit mm"):
+        mark_glitches(TrajectorySet([Trajectory(mm, 1, "walk-mm", fps=30.0)], "mine"))
+    with pytest.warns(DataGlitchWarning) as record:  # metres: no hint
+        clean_positions(np.vstack([np.zeros((2, 3)), mm[2:] / 1000.0]), 30.0, "walk-m")
+    assert all("--unit" not in str(w.message) for w in record)

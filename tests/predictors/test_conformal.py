@@ -153,6 +153,19 @@ def test_a_score_beyond_the_cap_is_a_miss() -> None:
         cal.update([1.0, 2.0], [1.0], [True])
 
 
+def test_a_run_of_misses_widens_to_the_largest_score_not_the_cap() -> None:
+    """After misses drive alpha to 0 or below, ACI would issue an infinite radius; the
+    ellipsoid is the largest score seen instead (was 10^4 times the covariance: 40-55 m^2
+    ellipsoids at 100 ms after an unusual trial)."""
+    cal = ConformalCalibrator(1, gamma=0.02, window=200)
+    for _ in range(100):
+        cal.update([2.0], cal.scales.copy(), [True])
+    for i in range(12):  # each score beyond every one before: a miss
+        cal.update([10.0 * 1.5**i], cal.scales.copy(), [True])
+    assert cal.alpha[0] <= 0.0 and cal.n_miss[0] == 12
+    assert cal.scales[0] == pytest.approx(10.0 * 1.5**11 / cal.chi2)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "err", "match"),
     [

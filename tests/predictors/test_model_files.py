@@ -307,8 +307,9 @@ def kalman_file(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize(
     "edit",
-    ["call-a-function", "deque-maxlen-text", "list-as-dict-key", "deep-nesting", "q-negative"],
-)
+    ["call-a-function", "deque-maxlen-text", "list-as-dict-key", "deep-nesting", "q-negative",
+     "model-unknown"],
+)  # fmt: skip
 def test_re_signed_edits_are_refused_without_running_anything(tmp_path: Path, edit: str) -> None:
     path = kalman_file(tmp_path)
     marker = tmp_path / "WRITTEN.npz"
@@ -328,11 +329,15 @@ def test_re_signed_edits_are_refused_without_running_anything(tmp_path: Path, ed
             for _ in range(900):  # deeper than the decoder's recursion allows
                 deep = [deep]
             d["extra"] = deep
+        elif edit == "model-unknown":  # ran as constant acceleration before
+            d["model"] = "zzz"
         else:
             d["q"] = -1.0
         return state
 
     rewrite(path, change)
-    with pytest.raises(ValueError):
+    with pytest.raises(
+        ValueError, match="model must be one of" if edit == "model-unknown" else ""
+    ):
         load_predictor(path)
     assert not marker.exists()
