@@ -36,7 +36,7 @@ ALLOWED: dict[str, set[str]] = {
         "_validation",
     },
     "bench": {"filters", "_validation"},
-    "stonesoup": {"predictors", "_validation"},
+    "stonesoup": {"predictors", "data", "_validation"},
 }
 FREE = {"plotting", "cli", "cli_commands", "cli_user", "demo", "__init__", "__main__"}
 MAX_LINES = 500

@@ -14,7 +14,8 @@ next run (:func:`estimate_seconds`) adds up, for the stages it will run:
 
 then spreads each phase (networks, fits, selection, methods; the whole body and the
 planning lead times each in their own phases) over the workers, at least its longest
-task, and adds the measured overhead of a run (data loading, reports, figures). Before
+task, and adds the measured overhead of a run (data loading, reports, figures) per data
+set, times the data sets of this run. Before
 this machine has measured anything, the book shipped with the package is used
 (``reference_costs.csv``: measured on a 2-core machine with ``benchmarks/
 bench_evaluate.py --write-costs``); the first run then replaces it by measurements made
@@ -118,10 +119,14 @@ class CostBook:
         longest = statistics.median(r[2] for r in rates)
         return rate * s.frames, tasks, longest * s.frames
 
-    def overhead(self, quick: bool) -> float:
-        """The measured seconds of a run outside its tasks."""
+    def overhead(self, quick: bool, n_sets: int | None = None) -> float:
+        """The measured seconds of a run outside its tasks (loading the data, reports,
+        figures): of the measured run, or scaled to a run of `n_sets` data sets (the
+        book keeps how many data sets the measured run had)."""
         hit = self.rows.get((quick, "*", "*", "overhead", True))
-        return hit[0] if hit is not None else 0.0
+        if hit is None:
+            return 0.0
+        return hit[0] if n_sets is None else hit[0] / max(1, hit[1]) * n_sets
 
 
 def _parse(text: str) -> dict[tuple[bool, str, str, str, bool], tuple[float, int, float, int]]:
@@ -189,7 +194,8 @@ def estimate_seconds(
         sec, tasks, longest = got
         stage = s.stage if s.lead_set != "planning" else f"planning {s.stage}"
         rows.append((phase_of(s.dataset, stage, body), sec, tasks, longest))
-    return wall_seconds(rows, jobs, book.overhead(quick))
+    n_sets = len({s.dataset for s in planned})
+    return wall_seconds(rows, jobs, book.overhead(quick, n_sets))
 
 
 def record(
@@ -235,7 +241,8 @@ def record(
         shown = stage if ls != "planning" else f"planning {stage}"
         phases.append((phase_of(dataset, shown, body), sum(secs), len(secs), max(secs)))
     over = max(0.0, wall - wall_seconds(phases, jobs, 0.0))
-    rows[(quick, "*", "*", "overhead", True)] = (over, 1, over, 0)
+    n_sets = max(1, len({str(t["dataset"]) for t in timings}))  # what the overhead covers
+    rows[(quick, "*", "*", "overhead", True)] = (over, n_sets, over, 0)
     target = path or cache_dir() / "costs.csv"
     try:
         _write(target, rows)
@@ -262,8 +269,9 @@ def add_overhead(*, quick: bool, seconds: float, path: Path | None = None) -> No
     try:
         rows = _parse(target.read_text())
         key = (quick, "*", "*", "overhead", True)
-        sec = rows.get(key, (0.0, 1, 0.0, 0))[0] + max(0.0, float(seconds))
-        rows[key] = (sec, 1, sec, 0)
+        old = rows.get(key, (0.0, 1, 0.0, 0))
+        sec = old[0] + max(0.0, float(seconds))
+        rows[key] = (sec, old[1], sec, 0)
         _write(target, rows)
     except (OSError, ValueError, KeyError):
         return  # the book is a help, never a reason to fail a finished run

@@ -44,15 +44,14 @@ from .rls_paa_attributes import KronAttributes
 
 __all__ = ["RLSPAABank", "RLSPAAFilter"]
 
-_F64 = np.dtype(np.float64)
-_MAX2 = MAX_MAGNITUDE**2
+_F64, _MAX2 = np.dtype(np.float64), MAX_MAGNITUDE**2
 
 
-def _ready(a: Any, shape: tuple[int, ...]) -> bool:
-    """Whether `a` is a float64 array of `shape` of finite magnitude at most MAX_MAGNITUDE
-    (a sum of squares at most MAX_MAGNITUDE**2 is finite and bounds every entry)."""
+def _ready(a: Any, shape: tuple[int, ...], values: bool = True) -> bool:
+    """Whether `a` is a float64 array of `shape` (and if `values`, of magnitude at most
+    MAX_MAGNITUDE: a sum of squares at most MAX_MAGNITUDE**2 bounds every entry)."""
     ok = type(a) is np.ndarray and a.dtype == _F64 and a.shape == shape
-    return ok and bool(np.vdot(a, a) <= _MAX2)
+    return ok and (not values or bool(np.vdot(a, a) <= _MAX2))
 
 
 def _real(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -215,11 +214,11 @@ class RLSPAAFilter(KronAttributes):
     def _inputs(self, z: Any, phi: Any, mask: Any) -> tuple[FloatArray, FloatArray, Any]:
         """Validated z (J, m), phi (J, n) and the active filters (J,) (or None: all).
 
-        Every observed entry must be finite with magnitude at most MAX_MAGNITUDE; the
-        usual call (float64 arrays, all filters observed) is checked by two dot products.
-        """
+        Every observed entry must be finite with magnitude at most MAX_MAGNITUDE; the usual
+        call (float64 arrays, all observed) by two dot products, or by the compiled kernel."""
         J, m, n = self._J, self._m, self._n
-        if mask is None and _ready(z, self._shapes[0]) and _ready(phi, self._shapes[1]):
+        v = self._config.backend != "compiled"  # the kernel checks the values itself
+        if mask is None and _ready(z, self._shapes[0], v) and _ready(phi, self._shapes[1], v):
             return z.reshape(J, m), phi.reshape(J, n), None
         if phi is None:
             raise TypeError(f"phi must be given (the features of this step, {n} values)")
@@ -392,8 +391,9 @@ class RLSPAAFilter(KronAttributes):
             self._c.R0, par, flags, *b.args)  # fmt: skip
         if worst != kernel.OK:
             pool.append(b)
-            if worst != kernel.UNHEALTHY:  # validated inputs cannot be refused here
-                raise ValueError("z and phi must be finite with magnitude at most 1e30")
+            if worst != kernel.UNHEALTHY:  # the values the fast path leaves to the kernel
+                name = "phi" if worst == kernel.BAD_PHI else "z"
+                raise ValueError(f"{name} must be finite of magnitude at most 1e30 (no NaN)")
             return False
         if forget:  # the prior is made from `old` when read; the buffers before it are spare
             if t.prev is not None and len(pool) < 2:

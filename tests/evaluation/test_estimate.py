@@ -58,6 +58,7 @@ def test_a_recorded_run_is_estimated_from_its_own_costs(
     book = CostBook.load()
     assert book.source == str(path)
     assert book.overhead(True) == pytest.approx(13.0)
+    assert book.overhead(True, n_sets=3) == pytest.approx(39.0)  # one data set measured
     planned = [
         PlannedStage("ti", "networks", True, 1000),
         PlannedStage("ti", "networks (selection)", True, 1000),

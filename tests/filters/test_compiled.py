@@ -96,7 +96,14 @@ def test_compiled_validation_and_health() -> None:
         b.step(zs[1], bad)
     with pytest.raises(ValueError, match=r"z must have shape \(9,\)"):
         b.step(zs[1][:3], phis[1])
-    np.testing.assert_array_equal(b.state_dict()["theta"], before["theta"])
+    for value in (np.inf, 1e31):  # values the kernel checks: named, nothing changed
+        z = zs[1].copy()
+        z[2] = value
+        with pytest.raises(ValueError, match="z must be finite"):
+            b.step(z, phis[1])
+    after = b.state_dict()
+    for key, v in before.items():
+        assert np.array_equal(after[key], v) if isinstance(v, np.ndarray) else after[key] == v
     plain = RLSPAAFilter(41, 9, config=RLSPAAConfig.paper(lam1=0.5, backend="compiled"))
     z2, p2 = inputs(3000, dead=14)
     with pytest.raises(FilterDivergenceError), warnings.catch_warnings():
