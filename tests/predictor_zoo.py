@@ -36,6 +36,7 @@ from nnrls.predictors import (
     ZeroVelocityPredictor,
 )
 from nnrls.predictors.body import BodyPredictor, BodyRLSPredictor
+from nnrls.predictors.body_conformal import BodyConformalPredictor
 from nnrls.predictors.body_kinematic import BodyConstantVelocity, BodyKalmanCV, BodyZeroVelocity
 from tests.predictors.test_predictors import NET, TRAIN, wiggle
 
@@ -123,6 +124,11 @@ BODY_ZOO: dict[str, tuple[str, Callable[[], BodyPredictor], int]] = {
     "body-rls-keep": ("BodyRLSPredictor", _body_rls, 2),
     "simlpe": ("SiMLPePredictor", _simlpe, 3),
     "simlpe-rls-keep": ("SiMLPeRLSPredictor", _simlpe_rls, 3),
+    "body-rls-aci": (
+        "BodyConformalPredictor",
+        lambda: BodyConformalPredictor(_body_rls(), gamma=0.05),
+        2,
+    ),
 }
 
 

@@ -45,10 +45,11 @@ from ..predictors.body import (
     body_windows,
     smooth_body,
 )
+from ..predictors.body_conformal import BodyConformalPredictor
 from ..predictors.body_kinematic import BodyConstantVelocity, BodyKalmanCV, BodyZeroVelocity
 from ..training import __version__
 from .methods import BACKEND
-from .selection import GRID, QUICK_GRID, Adaptation, candidate_config, save_selection
+from .selection import ACI_STEP, GRID, QUICK_GRID, Adaptation, candidate_config, save_selection
 
 __all__ = [
     "BODY_DATASETS",
@@ -300,11 +301,7 @@ def cached_body_selection(path: Path) -> BodySelection | None:
 
 
 def build_body_method(
-    method: str,
-    net: Any,
-    train: BodySet,
-    selection: BodySelection | None,
-    seed: int = 0,
+    method: str, net: Any, train: BodySet, selection: BodySelection | None, seed: int = 0
 ) -> BodyPredictor:
     """A whole-body method fitted on the training trials (`net`: the shared network, or
     siMLPe's weights for ``simlpe`` and ``simlpe-rls``)."""
@@ -325,8 +322,11 @@ def build_body_method(
         pred = rls_predictor(net, Adaptation(0.0, 1.0, "trial"), train)
         pred.name = "nn-static"
         return pred
-    if method == "rls-paa-cv":
-        return rls_predictor(net, selection.adaptation, train, scales=selection.scales)
+    if method == "rls-paa-cv":  # calibrated online, per joint and lead (as mix-cv is)
+        return BodyConformalPredictor(
+            rls_predictor(net, selection.adaptation, train, scales=selection.scales),
+            gamma=ACI_STEP,
+        )
     raise ValueError(f"unknown whole-body method {method!r}; choose from {list(BODY_METHODS)}")
 
 

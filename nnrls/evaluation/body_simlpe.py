@@ -29,11 +29,12 @@ from ..data.body import BodySet
 from ..data.directory import TRAINING_CODE, cache_dir, code_hash
 from ..data.windows import lead_frames
 from ..predictors.body import BodyForecast, BodyPredictor
+from ..predictors.body_conformal import BodyConformalPredictor
 from ..predictors.simlpe import SiMLPePredictor, SiMLPeRLSPredictor, SiMLPeWeights, windows
 from ..training_simlpe import SIMLPE_CODE, SiMLPeConfig, __version__, train_simlpe_cached
 from .body import BodySelection, body_folds, cached_body_selection, choose_setting, take_of
 from .methods import BACKEND
-from .selection import Adaptation
+from .selection import ACI_STEP, Adaptation
 
 __all__ = [
     "SIMLPE_CONFIG",
@@ -163,7 +164,8 @@ def build_simlpe_method(
     if method == "simlpe-rls":
         if selection is None:
             raise ValueError("simlpe-rls needs its selection")
-        return simlpe_rls(weights, selection.adaptation, train, scales=selection.scales)
+        pred = simlpe_rls(weights, selection.adaptation, train, scales=selection.scales)
+        return BodyConformalPredictor(pred, gamma=ACI_STEP)  # as rls-paa-cv
     raise ValueError(f"unknown siMLPe method {method!r}; choose from {list(SIMLPE_METHODS)}")
 
 
