@@ -490,3 +490,25 @@ def as_position(value: Any) -> FloatArray | None:
         return None
     check_magnitude("position", p)
     return p
+
+
+def as_scales(name: str, value: Any, n: int) -> FloatArray:
+    """`n` covariance scales: real, finite, positive and at most :data:`MAX_MAGNITUDE`.
+
+    >>> as_scales("scales", [1, 2.5], 2)
+    array([1. , 2.5])
+    """
+    c = as_finite_array(name, value, (n,))
+    if not (c > 0).all():
+        raise ValueError(f"{name} must be positive, got {c.tolist()}")
+    return c
+
+
+def as_covariance_blocks(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
+    """A stack of covariance matrices of `shape` (..., d, d), each symmetric positive
+    semi-definite, finite and at most :data:`MAX_MAGNITUDE`."""
+    C = as_finite_array(name, value, shape)
+    d = shape[-1]
+    for idx in np.ndindex(*shape[:-2]):
+        as_covariance(f"{name}[{', '.join(map(str, idx))}]", C[idx], d)
+    return C

@@ -16,21 +16,24 @@ Examples
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, check_magnitude, reject_non_real
 from .asfamc import forward_kinematics, read_amc, read_asf
 from .authors import CMU_LABELS, CMU_UNIT
 from .cmu import RUN_FILE, SUBJECT02, TAKES, _segments, read_run_mat
 from .directory import find_file
 from .glitches import clean_positions
-from .trajectory import Trajectory, TrajectorySet
+from .readers import check_fps
+from .trajectory import Trajectory, TrajectorySet, as_label, check_trial_id
 
-__all__ = ["JOINT_GROUPS", "BodySet", "BodyTrial", "load_cmu_body", "skeleton_bones"]
+__all__ = ["JOINT_GROUPS", "BodySet", "BodyTrial", "check_body_set", "load_cmu_body",
+           "skeleton_bones"]  # fmt: skip
 
 #: The joint groups of the whole-body scores (ASF joint names).
 JOINT_GROUPS: dict[str, tuple[str, ...]] = {
@@ -57,16 +60,28 @@ class BodyTrial:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        P = np.array(self.positions, dtype=float)
-        if P.ndim != 3 or P.shape[2] != 3 or P.shape[1] != len(self.joints):
-            raise ValueError(
-                f"positions must have shape (T, {len(self.joints)}, 3), got {P.shape}"
-            )
+        given: Any = self.joints
+        if isinstance(given, str) or not isinstance(given, Sequence):
+            raise TypeError(f"joints must be a sequence of joint names, got {given!r}")
+        joints = tuple(given)
+        if not all(isinstance(j, str) and j for j in joints) or len(set(joints)) != len(joints):
+            raise ValueError(f"joints must be distinct non-empty names, got {joints[:8]}")
+        reject_non_real("positions", self.positions)
+        try:
+            P = np.array(self.positions, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise TypeError("positions must be a numeric array of shape (T, J, 3)") from exc
+        if P.ndim != 3 or P.shape[2] != 3 or P.shape[1] != len(joints):
+            raise ValueError(f"positions must have shape (T, {len(joints)}, 3), got {P.shape}")
         if np.isinf(P).any():
             raise ValueError("positions must not be infinite (a missing frame is NaN)")
+        check_magnitude("positions", P, allow_nan=True)
         P.setflags(write=False)
         object.__setattr__(self, "positions", P)
-        object.__setattr__(self, "joints", tuple(self.joints))
+        object.__setattr__(self, "joints", joints)
+        object.__setattr__(self, "label", as_label(self.label))
+        check_trial_id(self.trial_id)
+        object.__setattr__(self, "fps", check_fps(self.fps))
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])
@@ -86,6 +101,16 @@ class BodySet(Sequence[BodyTrial]):
 
     def __init__(self, trials: Sequence[BodyTrial], name: str = "cmu-body") -> None:
         self._items = tuple(trials)
+        bad = next((t for t in self._items if not isinstance(t, BodyTrial)), None)
+        if bad is not None:
+            raise TypeError(
+                f"a BodySet holds BodyTrial objects, got a {type(bad).__name__}: wrap arrays "
+                "as BodyTrial(positions (T, J, 3), label, trial_id, joints)"
+            )
+        ids = [t.trial_id for t in self._items]
+        repeated = sorted(i for i, n in Counter(ids).items() if n > 1)
+        if repeated:
+            raise ValueError(f"trial ids must be unique, repeated: {repeated[:5]}")
         self.name = name
         joints = {t.joints for t in self._items}
         if len(joints) > 1:
@@ -160,3 +185,22 @@ def load_cmu_body(segment_seconds: float | None = 1.5) -> BodySet:
             )
         )
     return BodySet(trials, "cmu-body")
+
+
+def check_body_set(name: str, value: Any) -> None:
+    """Raise unless `value` is a non-empty :class:`BodySet` (or a sequence of
+    :class:`BodyTrial`), naming the argument `name`."""
+    if isinstance(value, str | bytes | np.ndarray) or not isinstance(value, Sequence):
+        raise TypeError(
+            f"{name} must be a BodySet of whole-body trials (nnrls.data: load_cmu_body, "
+            f"BodySet([BodyTrial(...), ...])), got {type(value).__name__}"
+        )
+    bad = next((t for t in value if not isinstance(t, BodyTrial)), None)
+    if bad is not None:
+        raise TypeError(
+            f"{name} must hold BodyTrial objects (positions (T, J, 3)), got a {type(bad).__name__}"
+        )
+    if len(value) == 0:
+        raise ValueError(f"{name} holds no trial: fitting needs at least one")
+    if len({t.joints for t in value}) > 1:
+        raise ValueError(f"every trial of {name} must have the same joints")

@@ -14,7 +14,29 @@ from .._validation import FloatArray, as_positions, check_range, reject_non_real
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["Trajectory", "TrajectorySet", "check_trajectory_set"]
+__all__ = ["Trajectory", "TrajectorySet", "as_label", "check_trajectory_set", "check_trial_id"]
+
+
+def as_label(label: Any) -> int:
+    """An action label as an int (a bool, a float or a string is refused: names are mapped
+    to integers by the readers, which keep the name in ``label_name``)."""
+    if isinstance(label, bool) or not isinstance(label, (int, np.integer)):
+        hint = (
+            "; string labels are mapped to integers by the readers "
+            "(nnrls.data.read_csv, from_pandas), which keep the name in label_name"
+            if isinstance(label, str)
+            else ""
+        )
+        raise TypeError(
+            f"label must be an integer action label, got {label!r} ({type(label).__name__}){hint}"
+        )
+    return int(label)
+
+
+def check_trial_id(trial_id: Any) -> None:
+    """Refuse a trial id that is not a non-empty string."""
+    if not isinstance(trial_id, str) or not trial_id:
+        raise TypeError(f"trial_id must be a non-empty string, got {trial_id!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,21 +88,8 @@ class Trajectory:
         pos = as_positions("positions", self.positions)  # NaN rows: missing frames
         pos.setflags(write=False)
         object.__setattr__(self, "positions", pos)
-        label: Any = self.label
-        if isinstance(label, bool) or not isinstance(label, (int, np.integer)):
-            hint = (
-                "; string labels are mapped to integers by the readers "
-                "(nnrls.data.read_csv, from_pandas), which keep the name in label_name"
-                if isinstance(label, str)
-                else ""
-            )
-            raise TypeError(
-                f"label must be an integer action label, got {label!r} "
-                f"({type(label).__name__}){hint}"
-            )
-        object.__setattr__(self, "label", int(label))
-        if not isinstance(self.trial_id, str) or not self.trial_id:
-            raise TypeError(f"trial_id must be a non-empty string, got {self.trial_id!r}")
+        object.__setattr__(self, "label", as_label(self.label))
+        check_trial_id(self.trial_id)
         if self.timestamps is not None:
             reject_non_real("timestamps", self.timestamps)
             ts = np.array(self.timestamps, dtype=float)

@@ -52,6 +52,10 @@ __all__ = [
 Leads = int | Sequence[int]
 
 
+#: The most frames a window or a lead time may span (a million: hours of recording).
+MAX_FRAMES = 10**6
+
+
 def lead_frames(horizon: Leads) -> tuple[int, ...]:
     """The lead times, in frames ahead, of a horizon M (``1..M``) or of a sequence of
     lead times (positive, strictly increasing).
@@ -64,12 +68,12 @@ def lead_frames(horizon: Leads) -> tuple[int, ...]:
     (3, 8, 15)
     """
     if isinstance(horizon, (int, np.integer)) and not isinstance(horizon, bool):
-        return tuple(range(1, check_int("horizon", int(horizon)) + 1))
+        return tuple(range(1, check_int("horizon", int(horizon), maximum=MAX_FRAMES) + 1))
     if isinstance(horizon, (str, bytes)) or not isinstance(horizon, Sequence | np.ndarray):
         raise TypeError(
             f"horizon must be an int M or a sequence of lead times, got {type(horizon).__name__}"
         )
-    out = tuple(check_int("leads", v) for v in horizon)
+    out = tuple(check_int("leads", v, maximum=MAX_FRAMES) for v in horizon)
     if not out:
         raise ValueError("leads must hold at least one lead time")
     if any(b <= a for a, b in pairwise(out)):

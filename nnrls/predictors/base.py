@@ -36,9 +36,16 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._validation import FloatArray, as_finite_array, as_position, as_positions, check_int
+from .._validation import (
+    FloatArray,
+    as_finite_array,
+    as_position,
+    as_positions,
+    as_scales,
+    check_int,
+)
 from ..data.trajectory import check_trajectory_set
-from ..data.windows import Leads, input_vector, lead_frames, make_windows
+from ..data.windows import MAX_FRAMES, Leads, input_vector, lead_frames, make_windows
 from ..features import FeatureMap
 from ..filters.errors import FilterDivergenceError
 from .guard import Snapshot, guarded, is_guarded
@@ -123,7 +130,7 @@ class Predictor(ABC):
             cls.fit = _checks_train(fit)  # type: ignore[method-assign]
 
     def __init__(self, n_past: int = 3, horizon: Leads = 3) -> None:
-        self.n_past = check_int("n_past", n_past)
+        self.n_past = check_int("n_past", n_past, maximum=MAX_FRAMES)
         #: the lead times of the forecast blocks, in frames: block l is p(k + leads[l])
         self.leads: tuple[int, ...] = lead_frames(horizon)
         #: the farthest lead time (the paper's M when the leads are 1..M)
@@ -156,10 +163,7 @@ class Predictor(ABC):
         if scales is None:
             self.calibration = None
             return self
-        c = as_finite_array("scales", scales, (self.n_leads,))
-        if not (c > 0).all():
-            raise ValueError(f"scales must be positive, got {c.tolist()}")
-        self.calibration = c
+        self.calibration = as_scales("scales", scales, self.n_leads)
         return self
 
     # ------------------------------------------------------------------ hooks

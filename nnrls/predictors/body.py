@@ -42,6 +42,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -52,16 +53,19 @@ import numpy as np
 from .._validation import (
     FloatArray,
     as_covariance,
+    as_parameter,
+    as_scales,
     check_int,
     check_magnitude,
-    check_range,
     reject_non_real,
 )
-from ..data.windows import Leads, lead_frames, smooth_positions
+from ..data.body import check_body_set
+from ..data.windows import MAX_FRAMES, Leads, lead_frames, smooth_positions
 from ..features import FeatureMap
 from ..filters import RLSPAABank
 from .base import residual_covariance
 from .guard import guarded
+from .labels import MAX_LABEL
 
 __all__ = [
     "BodyForecast",
@@ -157,13 +161,16 @@ class BodyPredictor(ABC):
         """:meth:`run_trial` and :meth:`fit` of every subclass run under the guard of
         :mod:`nnrls.predictors.guard`: a call that raises changes nothing."""
         super().__init_subclass__(**kwargs)
+        fit = cls.__dict__.get("fit")
+        if callable(fit) and not getattr(fit, "__guarded__", False):
+            cls.fit = _checks_body_train(fit)  # type: ignore[method-assign]
         for name in ("run_trial", "fit"):
             method = cls.__dict__.get(name)
             if callable(method) and not getattr(method, "__guarded__", False):
                 setattr(cls, name, guarded(full=True)(method))
 
     def __init__(self, *, n_past: int = 3, horizon: Leads = 3) -> None:
-        self.n_past = check_int("n_past", n_past)
+        self.n_past = check_int("n_past", n_past, maximum=MAX_FRAMES)
         #: the lead times in frames (1..M for a horizon M)
         self.leads: tuple[int, ...] = lead_frames(horizon)
         #: the farthest lead time
@@ -207,6 +214,8 @@ class BodyPredictor(ABC):
         check_magnitude("positions", P, allow_nan=True)
         if isinstance(label, bool) or not isinstance(label, int | np.integer):
             raise TypeError(f"label must be an integer, got {label!r}")
+        if abs(int(label)) > MAX_LABEL:  # the networks take it as an input
+            raise ValueError(f"label must be an integer within +-{MAX_LABEL}, got {label}")
         T, J, _ = P.shape
         N, M, L = self.n_past, self.horizon, self.n_leads
         leads = np.asarray(self.leads)
@@ -246,6 +255,17 @@ class BodyPredictor(ABC):
         return BodyForecast(
             np.arange(first, first + K), means, covs, targets, valid, steps, self.leads
         )
+
+
+def _checks_body_train(fit: Any) -> Any:
+    """`fit` that first checks its training set (a non-empty set of whole-body trials)."""
+
+    @functools.wraps(fit)
+    def checked(self: Any, train: Any, *args: Any, **kwargs: Any) -> Any:
+        check_body_set("train", train)
+        return fit(self, train, *args, **kwargs)
+
+    return checked
 
 
 def _stand_in(filled: FloatArray, seen: np.ndarray, k: int) -> None:
@@ -308,21 +328,24 @@ class BodyRLSPredictor(BodyPredictor):
         reset: str = "trial",
         **options: Any,
     ) -> None:
+        if not isinstance(feature_map, FeatureMap):
+            raise TypeError(
+                f"feature_map must be a FeatureMap (the shared network), got "
+                f"{type(feature_map).__name__}"
+            )
         super().__init__(n_past=feature_map.n_past, horizon=feature_map.leads)
         if reset not in ("trial", "keep"):
             raise ValueError(f"reset must be 'trial' or 'keep', got {reset!r}")
         from ..filters import RLSPAAConfig
 
         self.feature_map = feature_map
-        self.F0 = check_range("F0", F0, 0.0, np.inf, low_open=True, high_open=True)
+        self.F0 = float(as_parameter("F0", F0))
         self.reset, self.options = reset, dict(options)
         RLSPAAConfig.build(None, **self.options)  # the bank's options, checked now
         m = 3 * self.n_leads
         self.W0 = None if var_w is None else as_covariance("var_w", var_w, m)
-        self.scales = np.ones(self.n_leads) if scales is None else np.asarray(scales, float)
-        good = np.isfinite(self.scales).all() and (self.scales > 0).all()
-        if self.scales.shape != (self.n_leads,) or not good:
-            raise ValueError(f"scales must be {self.n_leads} positive finite numbers")
+        L = self.n_leads
+        self.scales = np.ones(L) if scales is None else as_scales("scales", scales, L)
         self.bank: RLSPAABank | None = None
 
     def fit(self, train: Any) -> BodyRLSPredictor:

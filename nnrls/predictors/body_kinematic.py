@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, as_covariance, check_range
+from .._validation import MAX_MAGNITUDE, FloatArray, as_covariance, check_range
 from ..data.windows import Leads
 from .base import residual_covariance
 from .body import BodyPredictor, _blocks, _extrapolate, body_windows
@@ -106,9 +106,9 @@ class BodyKalmanCV(BodyPredictor):
         spread: float = 1.0,
     ) -> None:
         super().__init__(n_past=n_past, horizon=horizon)
-        self.q = check_range("q", q, 0.0, np.inf, low_open=True, high_open=True)
-        self.r = check_range("r", r, 0.0, np.inf, low_open=True, high_open=True)
-        self.spread = check_range("spread", spread, 0.0, np.inf, low_open=True, high_open=True)
+        self.q = check_range("q", q, 0.0, MAX_MAGNITUDE, low_open=True)
+        self.r = check_range("r", r, 0.0, MAX_MAGNITUDE, low_open=True)
+        self.spread = check_range("spread", spread, 0.0, MAX_MAGNITUDE, low_open=True)
 
     def fit(
         self, train: Any, max_frames: int = 6000, seed: int = 0

@@ -80,6 +80,10 @@ def _resolve(name: str, what: str) -> Any:
         raise CodecError(
             f"the file holds a {qual} (from {module}), which this nnrls does not have"
         ) from exc
+    # the name must be where the object is defined: a path through a module's imports
+    # ("nnrls.x:os.system", "nnrls.x:zipfile.ZipFile") reaches code that is not nnrls's
+    if getattr(obj, "__module__", None) is None or qualified_name(obj) != name:
+        raise CodecError(f"the file names {what} {name!r}, which is not defined there")
     if isinstance(obj, type) and issubclass(obj, BaseException):
         raise CodecError(f"the file names an exception class {name!r}")
     return obj
@@ -335,7 +339,7 @@ def decode(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
         return dec(tree)
     except RecursionError as exc:
         raise CodecError("the file's object tree nests too deeply") from exc
-    except TypeError as exc:  # an unhashable key, a maxlen that is no number, ...
+    except (TypeError, OverflowError) as exc:  # an unhashable key, a huge seed state, ...
         raise CodecError(f"a malformed part ({exc})") from exc
 
 

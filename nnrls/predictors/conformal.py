@@ -45,7 +45,14 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from .._validation import FloatArray, check_choice, check_int, check_range
+from .._validation import (
+    FloatArray,
+    as_scales,
+    check_choice,
+    check_int,
+    check_range,
+    reject_non_real,
+)
 from ..gaussian import chi2_quantile
 from .aggregation import due
 from .base import Predictor
@@ -95,7 +102,7 @@ class ConformalCalibrator:
         max_scale: float = 1e4,
         dim: int = 3,
     ) -> None:
-        self.n_leads = check_int("n_leads", n_leads)
+        self.n_leads = check_int("n_leads", n_leads, maximum=10**6)
         self.level = check_range("level", level, 0.0, 1.0, low_open=True, high_open=True)
         self.gamma = check_range("gamma", gamma, 0.0, 1.0, low_open=True, high_open=True)
         self.window = None if window is None else check_int("window", window)
@@ -137,11 +144,22 @@ class ConformalCalibrator:
     def update(self, scores: Any, issued: Any, mask: Any) -> None:
         """Score one round: ``scores`` (L,) squared radii under the raw blocks, ``issued``
         (L,) the scales that were in force, ``mask`` (L,) which leads were scored."""
-        s = np.asarray(scores, dtype=float)
-        c = np.asarray(issued, dtype=float)
-        m = np.asarray(mask, dtype=bool)
-        if s.shape != (self.n_leads,) or c.shape != s.shape or m.shape != s.shape:
-            raise ValueError(f"scores, issued and mask must have shape ({self.n_leads},)")
+        L = self.n_leads
+        m = np.asarray(mask)
+        if m.dtype != bool or m.shape != (L,):
+            raise TypeError(
+                f"mask must be a boolean array of shape ({L},), got {m.dtype} {m.shape}"
+            )
+        reject_non_real("scores", scores)
+        try:
+            s = np.asarray(scores, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"scores must be {L} numbers (squared radii)") from exc
+        if s.shape != (L,):
+            raise ValueError(f"scores must have shape ({L},), got {s.shape}")
+        if not (np.isfinite(s[m]) & (s[m] >= 0)).all():
+            raise ValueError("scores must be finite and non-negative where mask is True")
+        c = as_scales("issued", issued, L)
         rows = np.flatnonzero(m)
         self._update(rows.tolist(), s[rows].tolist(), c[rows].tolist())
 
@@ -376,6 +394,7 @@ class ConformalPredictor(Predictor):
 def _warm(value: Any, L: int, cap: float) -> FloatArray:
     if isinstance(value, bool):
         raise TypeError("warm_start must be a positive number or an array of shape (n_leads,)")
+    reject_non_real("warm_start", value)
     try:
         w = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

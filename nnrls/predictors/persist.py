@@ -40,6 +40,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
+import inspect
 import io
 import json
 import os
@@ -50,6 +51,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..data.windows import MAX_FRAMES
 from .codec import CodecError, decode, encode, qualified_name
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -266,9 +268,58 @@ def load_predictor(path: str | Path, *, allow_pickle: bool = False) -> Predictor
         None if labels is None else {str(k): v for k, v in labels.items()}
     ):
         raise ValueError(f"{p}: the header's label table differs from the predictor's (edited)")
+    _check_options(pred, p)  # the options as when the objects were made
     _check_filters(pred, p)  # derived constants are recomputed, not read
     _check_runs(copy.deepcopy(pred), p)
     return pred
+
+
+def _check_options(obj: Any, p: Path, depth: int = 0, seen: set[int] | None = None) -> None:
+    """Every predictor (and calibrator) the file holds is made again from its options, as
+    its constructor checks them: an option edited outside its range (a noise q = 0, a
+    step size gamma = -1) is refused, as it would be when the object was made."""
+    from .base import Predictor
+    from .body import BodyPredictor
+    from .conformal import ConformalCalibrator
+
+    seen = set() if seen is None else seen
+    if id(obj) in seen or depth > 8:
+        return
+    seen.add(id(obj))
+    if isinstance(obj, Predictor | BodyPredictor | ConformalCalibrator):
+        _remake(obj, p)
+    if isinstance(obj, dict):
+        children = list(obj.values())
+    elif isinstance(obj, list | tuple):
+        children = list(obj)
+    elif type(obj).__module__.startswith("nnrls") and not dataclasses.is_dataclass(obj):
+        children = list(getattr(obj, "__dict__", {}).values())
+    else:
+        return
+    for child in children:
+        _check_options(child, p, depth + 1, seen)
+
+
+def _remake(obj: Any, p: Path) -> None:
+    cls = type(obj)
+    kwargs: dict[str, Any] = {}
+    for name, par in inspect.signature(cls.__init__).parameters.items():
+        if name == "self" or par.kind in (par.VAR_POSITIONAL, par.VAR_KEYWORD):
+            continue
+        if name in vars(obj) or isinstance(getattr(cls, name, None), property):
+            kwargs[name] = getattr(obj, name)
+        elif par.default is par.empty:
+            return  # an option the object does not keep under its name: nothing to check
+    for name in ("n_past", "min_history"):  # set after construction by some classes
+        value = getattr(obj, name, None)
+        if value is not None and not (type(value) is int and 1 <= value <= MAX_FRAMES):
+            raise ValueError(f"{p}: {cls.__name__}.{name} is {value!r} (an edited file)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{p}: an option of its {cls.__name__} is not valid: {exc}") from exc
 
 
 def _check_filters(obj: Any, p: Path, depth: int = 0, seen: set[int] | None = None) -> None:

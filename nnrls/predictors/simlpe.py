@@ -43,7 +43,14 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, check_range
+from .._validation import (
+    FloatArray,
+    as_covariance_blocks,
+    as_finite_array,
+    as_parameter,
+    as_scales,
+    reject_non_real,
+)
 from ..data.windows import Leads, lead_frames
 from ..filters import RLSPAABank
 from .base import residual_covariance
@@ -113,16 +120,30 @@ class SiMLPeWeights:
     _theta: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        for f in _saved(self):  # numbers only (a list, None, text, bool, complex refused)
+            a = getattr(self, f.name)
+            reject_non_real(f.name, a)
+            if f.name == "leads" and isinstance(a, list | tuple):
+                a = np.asarray(a)
+                object.__setattr__(self, "leads", a)
+            if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiu":
+                raise TypeError(f"{f.name} must be a numeric numpy array, got {type(a).__name__}")
+        dims = [getattr(self, k).ndim for k in ("w_in", "w_blocks", "w_out")]
+        if dims != [2, 3, 2]:
+            raise ValueError(f"w_in, w_blocks, w_out must be 2-, 3- and 2-D, got {dims}-D")
         D, B, N = self.w_in.shape[0], self.w_blocks.shape[0], self.w_out.shape[1]
         H = self.w_out.shape[0]
         want = {"w_in": (D, D), "b_in": (D,), "w_blocks": (B, N, N), "b_blocks": (B, N),
                 "ln_alpha": (B, D), "ln_beta": (B, D), "w_out": (H, N), "b_out": (H,)}  # fmt: skip
         for name, shape in want.items():
             a = getattr(self, name)
-            if a.shape != shape or not np.isfinite(a).all():
-                raise ValueError(f"{name} must be finite of shape {shape}, got {a.shape}")
+            as_finite_array(name, a, shape)  # finite, of magnitude at most 1e30
         if D % 3:
             raise ValueError(f"w_in must be 3J x 3J, got {D}")
+        if self.leads.dtype.kind not in "iu" or self.leads.ndim != 1:
+            raise TypeError(
+                f"leads must be a 1-D integer array, got {self.leads.dtype} {self.leads.shape}"
+            )
         leads = lead_frames(tuple(int(h) for h in self.leads))
         if leads[-1] != H:
             raise ValueError(f"the farthest lead time must be H={H}, got {leads[-1]}")
@@ -197,8 +218,8 @@ class SiMLPeWeights:
         try:
             with np.load(Path(path)) as z:
                 return cls(**{f.name: np.array(z[f.name]) for f in _saved(cls)})
-        except (KeyError, OSError, EOFError) as exc:
-            raise ValueError(f"{path} is not a siMLPe weights file: {exc}") from exc
+        except (KeyError, OSError, EOFError, ValueError, TypeError) as exc:
+            raise ValueError(f"{path} is not a siMLPe weights file ({exc})") from exc
 
 
 def _saved(obj: Any) -> list[Any]:
@@ -266,6 +287,14 @@ class _SiMLPeBase(BodyPredictor):
         ok = np.ones(P.shape[1], dtype=bool)
         return {int(k): (phi[i], last[i], ok) for i, k in enumerate(idx)}
 
+    def _same_joints(self, train: Any) -> None:
+        J = self.weights.n_joints
+        if train[0].positions.shape[1] != J:
+            raise ValueError(
+                f"train has {train[0].positions.shape[1]} joints, the network {J}: fit on "
+                "trials of the skeleton it was trained on"
+            )
+
     def _features(self, k: int, P: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray]:
         """phi (D, N+1), last pose (D,) and the joints whose window is finite (J,)."""
         if k in self._given:
@@ -293,13 +322,12 @@ class SiMLPePredictor(_SiMLPeBase):
 
     def __init__(self, weights: SiMLPeWeights, *, cov: Any = None) -> None:
         super().__init__(weights)
-        self.cov = None if cov is None else np.asarray(cov, dtype=float)
         want = (weights.n_joints, self.n_leads, 3, 3)
-        if self.cov is not None and (self.cov.shape != want or not np.isfinite(self.cov).all()):
-            raise ValueError(f"cov must be finite of shape {want}")
+        self.cov = None if cov is None else as_covariance_blocks("cov", cov, want)
 
     def fit(self, train: Any) -> SiMLPePredictor:
         """The residual covariances of the network on the training windows."""
+        self._same_joints(train)
         P, Y = windows(train, self.n_past, self.leads)
         leads = np.asarray(self.leads)
         J = self.weights.n_joints
@@ -358,22 +386,19 @@ class SiMLPeRLSPredictor(_SiMLPeBase):
             raise ValueError(f"reset must be 'trial' or 'keep', got {reset!r}")
         from ..filters import RLSPAAConfig
 
-        self.F0 = check_range("F0", F0, 0.0, np.inf, low_open=True, high_open=True)
+        self.F0 = float(as_parameter("F0", F0))
         self.reset, self.options = reset, dict(options)
         RLSPAAConfig.build(None, **self.options)  # the bank's options, checked now
         L, D = self.n_leads, 3 * weights.n_joints
-        self.W0 = None if var_w is None else np.asarray(var_w, dtype=float)
-        if self.W0 is not None and (self.W0.shape != (D, L, L) or not np.isfinite(self.W0).all()):
-            raise ValueError(f"var_w must be finite of shape {(D, L, L)}")
-        self.scales = np.ones(L) if scales is None else np.asarray(scales, dtype=float)
-        if self.scales.shape != (L,) or not (np.isfinite(self.scales) & (self.scales > 0)).all():
-            raise ValueError(f"scales must be {L} positive finite numbers")
+        self.W0 = None if var_w is None else as_covariance_blocks("var_w", var_w, (D, L, L))
+        self.scales = np.ones(L) if scales is None else as_scales("scales", scales, L)
         self.theta0 = weights.last_layer()
         self.bank: RLSPAABank | None = None
 
     def fit(self, train: Any) -> SiMLPeRLSPredictor:
         """W per coordinate: the network's L x L residual covariance on the training
         windows (every other frame)."""
+        self._same_joints(train)
         P, Y = windows(train, self.n_past, self.leads, stride=2)
         phi, last = self.weights.features(P)
         out = phi @ self.theta0.T + last[:, :, None]  # (S, D, L)

@@ -179,7 +179,7 @@ def test_parts_that_do_not_fit_together_are_refused(tmp_path: Path) -> None:
 
     rewrite(path, edit)
     rewrite(path, **{key: np.ones(shape)})
-    with pytest.raises(ValueError, match="cannot forecast"):
+    with pytest.raises(ValueError, match=r"cannot forecast|not valid: feature_map reads"):
         load_predictor(path)
 
 
@@ -308,7 +308,7 @@ def kalman_file(tmp_path: Path) -> Path:
 @pytest.mark.parametrize(
     "edit",
     ["call-a-function", "deque-maxlen-text", "list-as-dict-key", "deep-nesting", "q-negative",
-     "model-unknown"],
+     "model-unknown", "object-through-an-import", "function-through-an-import"],
 )  # fmt: skip
 def test_re_signed_edits_are_refused_without_running_anything(tmp_path: Path, edit: str) -> None:
     path = kalman_file(tmp_path)
@@ -329,6 +329,20 @@ def test_re_signed_edits_are_refused_without_running_anything(tmp_path: Path, ed
             for _ in range(900):  # deeper than the decoder's recursion allows
                 deep = [deep]
             d["extra"] = deep
+        elif edit == "object-through-an-import":  # a ZipFile whose close ran os.system
+            d["extra"] = {
+                "$": "object",
+                "id": 10**6,
+                "class": "nnrls.predictors.persist:zipfile.ZipFile",
+                "dict": {
+                    "fp": f"touch {marker}",
+                    "_writing": False,
+                    "mode": "r",
+                    "_fpclose": {"$": "name", "v": "nnrls.predictors.persist:os.system"},
+                },
+            }
+        elif edit == "function-through-an-import":
+            d["extra"] = {"$": "name", "v": "nnrls.predictors.persist:os.system"}
         elif edit == "model-unknown":  # ran as constant acceleration before
             d["model"] = "zzz"
         else:
@@ -341,3 +355,35 @@ def test_re_signed_edits_are_refused_without_running_anything(tmp_path: Path, ed
     ):
         load_predictor(path)
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("name", sorted(__import__("tests.predictor_zoo").predictor_zoo.ZOO))
+def test_every_predictor_class_saves_and_loads_with_its_options_rechecked(
+    tmp_path: Path, name: str
+) -> None:
+    """Loading makes every predictor again from its options (edited ones are refused):
+    no predictor as saved may fail that."""
+    from tests.predictor_zoo import ZOO
+
+    pred = ZOO[name][1]()
+    back = load_predictor(pred.save(tmp_path / "m.npz"))
+    P = wiggle(2, T=25)
+    np.testing.assert_array_equal(back.run_trial(P, 1).means, pred.run_trial(P, 1).means)
+
+
+@pytest.mark.parametrize(
+    ("where", "value", "match"),
+    [("q", 0.0, "q must be"), ("spread", -5.0, "spread"), ("min_history", 10**20, "min_history")],
+)
+def test_numeric_options_edited_out_of_range_are_refused(
+    tmp_path: Path, where: str, value: Any, match: str
+) -> None:
+    path = kalman_file(tmp_path)
+
+    def change(state: Any) -> Any:
+        state["dict"][where] = value
+        return state
+
+    rewrite(path, change)
+    with pytest.raises(ValueError, match=match):
+        load_predictor(path)
