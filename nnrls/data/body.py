@@ -30,7 +30,7 @@ from .cmu import RUN_FILE, SUBJECT02, TAKES, _segments, read_run_mat
 from .directory import find_file
 from .glitches import clean_positions
 from .readers import check_fps
-from .trajectory import Trajectory, TrajectorySet, as_label, check_trial_id
+from .trajectory import Trajectory, TrajectorySet, as_label, check_trial_id, check_trial_set
 
 __all__ = ["JOINT_GROUPS", "BodySet", "BodyTrial", "check_body_set", "load_cmu_body",
            "skeleton_bones"]  # fmt: skip
@@ -190,17 +190,8 @@ def load_cmu_body(segment_seconds: float | None = 1.5) -> BodySet:
 def check_body_set(name: str, value: Any) -> None:
     """Raise unless `value` is a non-empty :class:`BodySet` (or a sequence of
     :class:`BodyTrial`), naming the argument `name`."""
-    if isinstance(value, str | bytes | np.ndarray) or not isinstance(value, Sequence):
-        raise TypeError(
-            f"{name} must be a BodySet of whole-body trials (nnrls.data: load_cmu_body, "
-            f"BodySet([BodyTrial(...), ...])), got {type(value).__name__}"
-        )
-    bad = next((t for t in value if not isinstance(t, BodyTrial)), None)
-    if bad is not None:
-        raise TypeError(
-            f"{name} must hold BodyTrial objects (positions (T, J, 3)), got a {type(bad).__name__}"
-        )
-    if len(value) == 0:
-        raise ValueError(f"{name} holds no trial: fitting needs at least one")
+    check_trial_set(name, value, BodyTrial, "BodySet of whole-body trials (nnrls.data: "
+                    "load_cmu_body, BodySet([BodyTrial(...), ...]))",
+                    "BodyTrial(positions (T, J, 3), label, trial_id, joints)")  # fmt: skip
     if len({t.joints for t in value}) > 1:
         raise ValueError(f"every trial of {name} must have the same joints")

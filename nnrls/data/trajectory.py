@@ -14,7 +14,8 @@ from .._validation import FloatArray, as_positions, check_range, reject_non_real
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["Trajectory", "TrajectorySet", "as_label", "check_trajectory_set", "check_trial_id"]
+__all__ = ["Trajectory", "TrajectorySet", "as_label", "check_trajectory_set", "check_trial_id",
+           "check_trial_set"]  # fmt: skip
 
 
 def as_label(label: Any) -> int:
@@ -308,16 +309,21 @@ def check_trajectory_set(name: str, value: Any) -> None:
     ...
     TypeError: train must be a TrajectorySet (nnrls.data: read_csv, load_dataset, ...
     """
+    check_trial_set(name, value, Trajectory, "TrajectorySet (nnrls.data: read_csv, "
+                    "load_dataset, or TrajectorySet([Trajectory(...), ...]))",
+                    "Trajectory(positions, label, trial_id)")  # fmt: skip
+
+
+def check_trial_set(name: str, value: Any, kind: type, what: str, wrap: str) -> None:
+    """Raise unless `value` is a non-empty sequence of `kind` trials (`what` names the
+    set, `wrap` how to make a trial), naming the argument `name`."""
     if isinstance(value, str | bytes | np.ndarray) or not isinstance(value, Sequence):
-        raise TypeError(
-            f"{name} must be a TrajectorySet (nnrls.data: read_csv, load_dataset, or "
-            f"TrajectorySet([Trajectory(...), ...])), got {type(value).__name__}"
-        )
-    bad = next((t for t in value if not isinstance(t, Trajectory)), None)
+        raise TypeError(f"{name} must be a {what}, got {type(value).__name__}")
+    bad = next((t for t in value if not isinstance(t, kind)), None)
     if bad is not None:
         raise TypeError(
-            f"{name} must hold Trajectory objects, got a {type(bad).__name__}: wrap arrays "
-            "as Trajectory(positions, label, trial_id)"
+            f"{name} must hold {kind.__name__} objects, got a {type(bad).__name__}: wrap "
+            f"arrays as {wrap}"
         )
     if len(value) == 0:
         raise ValueError(f"{name} holds no trial: fitting needs at least one")

@@ -46,6 +46,7 @@ import json
 import os
 import warnings
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -274,7 +275,7 @@ def load_predictor(path: str | Path, *, allow_pickle: bool = False) -> Predictor
     return pred
 
 
-def _check_options(obj: Any, p: Path, depth: int = 0, seen: set[int] | None = None) -> None:
+def _check_options(pred: Any, p: Path) -> None:
     """Every predictor (and calibrator) the file holds is made again from its options, as
     its constructor checks them: an option edited outside its range (a noise q = 0, a
     step size gamma = -1) is refused, as it would be when the object was made."""
@@ -282,22 +283,9 @@ def _check_options(obj: Any, p: Path, depth: int = 0, seen: set[int] | None = No
     from .body import BodyPredictor
     from .conformal import ConformalCalibrator
 
-    seen = set() if seen is None else seen
-    if id(obj) in seen or depth > 8:
-        return
-    seen.add(id(obj))
-    if isinstance(obj, Predictor | BodyPredictor | ConformalCalibrator):
-        _remake(obj, p)
-    if isinstance(obj, dict):
-        children = list(obj.values())
-    elif isinstance(obj, list | tuple):
-        children = list(obj)
-    elif type(obj).__module__.startswith("nnrls") and not dataclasses.is_dataclass(obj):
-        children = list(getattr(obj, "__dict__", {}).values())
-    else:
-        return
-    for child in children:
-        _check_options(child, p, depth + 1, seen)
+    for obj in _parts(pred):
+        if isinstance(obj, Predictor | BodyPredictor | ConformalCalibrator):
+            _remake(obj, p)
 
 
 def _remake(obj: Any, p: Path) -> None:
@@ -322,16 +310,36 @@ def _remake(obj: Any, p: Path) -> None:
         raise ValueError(f"{p}: an option of its {cls.__name__} is not valid: {exc}") from exc
 
 
-def _check_filters(obj: Any, p: Path, depth: int = 0, seen: set[int] | None = None) -> None:
+def _parts(obj: Any, depth: int = 0, seen: set[int] | None = None) -> Iterator[Any]:
+    """`obj` and every object it holds (through dicts, lists, tuples and the attributes
+    of nnrls objects; a filter's own parts are not entered), each once."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen or depth > 8:
+        return
+    seen.add(id(obj))
+    yield obj
+    if hasattr(obj, "load_state_dict") and hasattr(obj, "state_dict"):
+        return  # a filter: checked as a whole
+    if isinstance(obj, dict):
+        children = list(obj.values())
+    elif isinstance(obj, list | tuple):
+        children = list(obj)
+    elif type(obj).__module__.startswith("nnrls") and not dataclasses.is_dataclass(obj):
+        children = list(getattr(obj, "__dict__", {}).values())
+    else:
+        return
+    for child in children:
+        yield from _parts(child, depth + 1, seen)
+
+
+def _check_filters(pred: Any, p: Path) -> None:
     """Every filter the predictor holds (experts' included) passes its own state check:
     its state goes through ``load_state_dict`` (finite, definite, shapes; a NaN in a
     gain or a noise is refused there, the codec lets NaN through for missing values),
     which also rebuilds what follows from the state (the constants of a step)."""
-    seen = set() if seen is None else seen
-    if id(obj) in seen or depth > 6:
-        return
-    seen.add(id(obj))
-    if hasattr(obj, "load_state_dict") and hasattr(obj, "state_dict"):
+    for obj in _parts(pred):
+        if not (hasattr(obj, "load_state_dict") and hasattr(obj, "state_dict")):
+            continue
         read = getattr(obj, "_c", None)  # the step's constants as the file has them
         try:
             obj.load_state_dict(obj.state_dict())
@@ -340,17 +348,6 @@ def _check_filters(obj: Any, p: Path, depth: int = 0, seen: set[int] | None = No
         made = getattr(obj, "_c", None)
         if dataclasses.is_dataclass(read) and not _same_fields(read, made):
             raise ValueError(f"{p}: a filter's constants do not follow from its state (edited)")
-        return
-    if isinstance(obj, dict):
-        children = list(obj.values())
-    elif isinstance(obj, list | tuple):
-        children = list(obj)
-    elif type(obj).__module__.startswith("nnrls"):
-        children = list(getattr(obj, "__dict__", {}).values())
-    else:
-        return
-    for child in children:
-        _check_filters(child, p, depth + 1, seen)
 
 
 def _same_fields(a: Any, b: Any) -> bool:
