@@ -307,7 +307,8 @@ def _evaluate(
         "scheduler": args.scheduler,
         "jobs": args.jobs,
         "quick": args.quick,
-        "datasets": list(result.info) + (["cmu-body"] if result.body is not None else []),
+        "datasets": list(result.info)
+        + sorted({str(r["dataset"]) for r in (result.body.rows if result.body else [])}),
         "skipped": result.skipped,
         "data_files_sha256": {
             **_data_checksums(list(result.info)),

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -88,6 +89,15 @@ def read_user_data(
             rec = type(rec)(ts, rec.files)
     except (OSError, ValueError) as exc:
         raise UsageError(str(exc)) from exc
+    if getattr(args, "unit", None) is None:  # positions no room holds, unless the unit is given
+        from .data.glitches import unit_hint
+
+        far = next((t for t in rec.trajectories if unit_hint(t.positions)), None)
+        if far is not None:
+            raise UsageError(
+                f"{args.data}: trial {far.trial_id}: {unit_hint(far.positions)}; or give "
+                "--unit 1 to read them as metres"
+            )
     return rec
 
 
@@ -151,10 +161,15 @@ def check_output(path: str, option: str) -> Path:
             f"{option} {path} lies under a file, {probe}: give a path in a folder (or "
             "remove or rename that file)"
         )
-    if not os.access(probe, os.W_OK):
+    try:  # as the writer will: a temporary file beside the output (access() says yes
+        # for root even where nothing can be made, as in /proc)
+        with tempfile.NamedTemporaryFile(dir=probe, prefix=".nnrls-probe-"):
+            pass
+    except OSError as exc:
         raise UsageError(
-            f"{option} {path}: cannot write into {probe}; give a path in a folder you can write"
-        )
+            f"{option} {path}: cannot write into {probe} ({exc.strerror}); give a path in a "
+            "folder you can write"
+        ) from exc
     if p.exists():  # replaced as cp would, but not without a word
         print(f"note: {option} {path} exists and will be replaced", file=sys.stderr)
     return p
@@ -198,8 +213,7 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
     path = pred.save(out, meta=meta)
     from .data.windows import lead_ms
 
-    fps = meta["fps"][0] if len(meta["fps"]) == 1 else None
-    ms = ", ".join(f"{v:g}" for v in lead_ms(pred.leads, fps))
+    ms = ", ".join(f"{v:g}" for v in lead_ms(pred.leads, pred.fitted_fps))
     print(
         f"wrote {path}: {args.method} (N = {pred.n_past}, lead times {list(pred.leads)} "
         f"frames = {ms} ms)"
@@ -233,7 +247,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     """``nnrls predict``: forecasts of a saved predictor over --data, frame by frame."""
     import pandas as pd
 
-    from .data.recordings import same_rate
+    from .data.readers import check_fps, same_rate
     from .predictors import load_predictor
     from .predictors.persist import read_header
 
@@ -251,7 +265,15 @@ def cmd_predict(args: argparse.Namespace) -> int:
         meta = read_header(args.model).get("meta", {})
     except (OSError, ValueError, RuntimeError) as exc:  # RuntimeError: cannot run here
         raise UsageError(str(exc)) from exc
-    trained = sorted({float(f) for f in meta.get("fps", []) if isinstance(f, (int, float))})
+    if pred.fitted_fps is not None:  # in the checked state (the header's meta is not)
+        trained = [pred.fitted_fps]
+    else:  # an older model: the header's rates, checked
+        try:
+            trained = sorted({check_fps(f) for f in meta.get("fps", [])})
+        except (TypeError, ValueError) as exc:
+            raise UsageError(
+                f"{args.model}: its header's frame rate is not valid ({exc})"
+            ) from exc
     model_fps = trained[0] if len(trained) == 1 else None
     table = pred.labels
     rec = read_user_data(args, label_names=table, fps=model_fps)

@@ -56,7 +56,7 @@ from stonesoup.predictor import Predictor as StoneSoupPredictor
 from stonesoup.types.prediction import GaussianStatePrediction, Prediction
 from stonesoup.types.state import State, StateMutableSequence
 
-from ._validation import FloatArray, check_range
+from ._validation import MAX_MAGNITUDE, FloatArray, as_covariance, as_finite_array, check_range
 from .data.readers import same_rate
 from .predictors import Predictor
 
@@ -107,7 +107,7 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
                 UserWarning,
                 stacklevel=2,
             )
-        check_range("startup_variance", self.startup_variance, 0.0, np.inf, high_open=True)
+        check_range("startup_variance", self.startup_variance, 0.0, MAX_MAGNITUDE)
         # one copy started with the label: a bad label fails here, an unseen one warns
         # here once (the tracks' copies inherit that it was warned of)
         self._template = copy.deepcopy(self.predictor)
@@ -127,12 +127,13 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
             if run.last is not None and state.timestamp is not None:
                 for _ in range(self._frames(run.last, state.timestamp) - 1):
                     run.pred.observe(None)  # frames without any state
-            position = np.asarray(state.state_vector, dtype=float).ravel()
-            if position.shape != (3,):
+            vec = np.asarray(state.state_vector)
+            if vec.size != 3:
                 raise ValueError(
                     f"NNRLSPredictor tracks a position: the state must have 3 dimensions, "
-                    f"got {position.shape[0]}"
+                    f"got {vec.size}"
                 )
+            position = as_finite_array("state_vector", vec.reshape(3), (3,))
             run.pred.observe(None if isinstance(state, Prediction) else position)
             run.positions.append(position)
             run.fed += 1
@@ -158,7 +159,21 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
                 "NNRLSPredictor.predict needs the track (a StateMutableSequence), which "
                 f"carries the history the forecast reads; got a {type(prior).__name__}"
             )
+        if len(prior) == 0:
+            raise ValueError("NNRLSPredictor.predict needs a track with at least one state")
         state = prior.state
+        if not hasattr(state, "covar"):
+            raise TypeError(
+                f"NNRLSPredictor needs Gaussian states (GaussianState, with a covar), got a "
+                f"{type(state).__name__}"
+            )
+        if timestamp is not None and not isinstance(timestamp, datetime.datetime):
+            raise TypeError(f"timestamp must be a datetime, got {type(timestamp).__name__}")
+        if timestamp is not None and state.timestamp is None:
+            raise ValueError(
+                "the track's states have no timestamps: give every state a timestamp (the "
+                "forecast's lead time is read from them)"
+            )
         key = (str(getattr(prior, "id", id(prior))), len(prior), timestamp)
         if key in self._cache:
             return self._cache[key]
@@ -167,13 +182,13 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
             if timestamp is None or state.timestamp is None
             else self._frames(state.timestamp, timestamp)
         )
-        M = self.predictor.horizon
-        if h < 0 or h > M:
+        leads = tuple(self.predictor.leads)
+        if h != 0 and h not in leads:
             raise ValueError(
-                f"NNRLSPredictor forecasts 0 to {M} frames ahead at {self.fps:g} fps, asked "
-                f"for {h} frames"
+                f"NNRLSPredictor forecasts 0 or {', '.join(map(str, leads))} frames ahead at "
+                f"{self.fps:g} fps (the predictor's lead times), asked for {h} frames"
             )
-        P = np.asarray(state.covar, dtype=float)
+        P = as_covariance("covar", state.covar, 3)
         run = self._run(prior)
         mean: FloatArray
         cov: FloatArray
@@ -181,7 +196,8 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
             mean, cov = run.positions[-1], np.zeros((3, 3))
         elif run.pred.ready:
             m, C = run.pred.forecast()
-            sl = slice(3 * (h - 1), 3 * h)
+            li = leads.index(h)  # the block of lead time h (leads may be gapped)
+            sl = slice(3 * li, 3 * li + 3)
             mean, cov = m[sl], C[sl, sl]
         else:
             pos = run.positions

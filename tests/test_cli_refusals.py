@@ -284,3 +284,29 @@ def test_an_output_file_that_exists_is_replaced_with_a_note(
     assert "exists and will be replaced" in capsys.readouterr().err
     check_output(str(tmp_path / "new.npz"), "--out")
     assert capsys.readouterr().err == ""
+
+
+def test_millimetre_data_is_refused_in_one_line_unless_the_unit_is_given(
+    data_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    """Positions in millimetres were fitted on the few frames left after most were
+    trimmed as impossible (exit 0); now: one line naming --unit."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    df = pd.read_csv(data_csv)
+    mm = tmp_path / "mm.csv"
+    df.assign(x=df.x * 1000 + 500, y=df.y * 1000 + 500, z=df.z * 1000 + 900).to_csv(
+        mm, index=False
+    )
+    base = ["train", "--data", str(mm), "--fps", "20", "--method", "kalman-cv", "--quick",
+            "--quiet", "--out", str(tmp_path / "m.npz")]  # fmt: skip
+    assert main(base) == 2
+    one_line(capsys, "--unit 0.001")
+    assert not (tmp_path / "m.npz").exists()
+    assert main([*base, "--unit", "0.001"]) == 0
+
+
+def test_a_model_fitted_at_one_rate_records_it_in_its_checked_state(kalman_model: Path) -> None:
+    from nnrls.predictors import load_predictor
+
+    assert load_predictor(kalman_model).fitted_fps == 20.0

@@ -153,7 +153,7 @@ def test_the_plugin_refuses_what_it_cannot_forecast() -> None:
     state = GaussianState(np.zeros((3, 1)), np.eye(3), timestamp=t0)
     with pytest.raises(TypeError, match="needs the track"):
         pred.predict(state, timestamp=t0)
-    with pytest.raises(ValueError, match="0 to 3 frames ahead"):
+    with pytest.raises(ValueError, match="0 or 1, 2, 3 frames ahead"):
         pred.predict(Track([state]), timestamp=t0 + datetime.timedelta(seconds=1))
     assert isinstance(state, State)
 
@@ -195,3 +195,31 @@ def test_an_unseen_label_warns_once_not_once_per_track() -> None:
             pred.predict(Track(states), timestamp=t0 + 5 * dt)
     unseen = [w for w in caught if issubclass(w.category, UnseenLabelWarning)]
     assert len(unseen) == 1, [str(w.message) for w in unseen]
+
+
+def test_the_plugin_forecasts_at_gapped_lead_times_and_refuses_bad_states() -> None:
+    """A model with lead times (2, 4) frames: 2 frames ahead is its first block (the
+    plugin read blocks as 1..M: 1 frame ahead gave the 2-frame forecast, 4 failed)."""
+    from nnrls.predictors import KalmanPredictor as NNKalman
+
+    ss = plugin()
+    kf = NNKalman("cv", q=1e-4, r=1e-6, horizon=(2, 4))
+    pred = ss.NNRLSPredictor(predictor=kf, fps=30.0)
+    t0 = datetime.datetime(2026, 1, 1)
+    dt = datetime.timedelta(seconds=1 / 30)
+    states = [GaussianState(np.array([[0.01 * i], [0.0], [0.0]]), 1e-6 * np.eye(3),
+                            timestamp=t0 + i * dt) for i in range(6)]  # fmt: skip
+    track = Track(states)
+    for h in (2, 4):
+        got = pred.predict(track, timestamp=t0 + (5 + h) * dt)
+        assert abs(float(got.state_vector[0, 0]) - 0.01 * (5 + h)) < 2e-3, h
+    with pytest.raises(ValueError, match="0 or 2, 4 frames ahead"):
+        pred.predict(track, timestamp=t0 + 6 * dt)
+    bad = Track([GaussianState(np.zeros((3, 1)), np.full((3, 3), np.nan), timestamp=t0)])
+    with pytest.raises(ValueError, match="covar"):
+        pred.predict(bad, timestamp=t0 + 2 * dt)
+    with pytest.raises(ValueError, match="at least one state"):
+        pred.predict(Track(), timestamp=t0)
+    untimed = Track([GaussianState(np.zeros((3, 1)), np.eye(3))])
+    with pytest.raises(ValueError, match="no timestamps"):
+        pred.predict(untimed, timestamp=t0)

@@ -135,7 +135,7 @@ def unit_hint(positions: FloatArray) -> str:
     millimetres), else ''.
 
     >>> unit_hint(np.array([[1200.0, 300.0, 900.0]]))  # doctest: +ELLIPSIS
-    'the positions reach 1200 m from the origin: ... --unit mm ...'
+    'the positions reach 1200 m from the origin: ... --unit 0.001 ...'
     """
     P = np.asarray(positions, dtype=float)
     far = float(np.max(np.abs(P), initial=0.0, where=np.isfinite(P)))
@@ -143,7 +143,8 @@ def unit_hint(positions: FloatArray) -> str:
         return ""
     return (
         f"the positions reach {far:.4g} m from the origin: if the file is in millimetres "
-        "or centimetres, give --unit mm or --unit cm (unit=0.001 or 0.01 in the readers)"
+        "or centimetres, give --unit 0.001 or --unit 0.01 (metres per unit; unit= in the "
+        "readers)"
     )
 
 

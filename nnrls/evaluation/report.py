@@ -6,6 +6,7 @@ import json
 import os
 import shutil
 import tempfile
+import textwrap
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -202,7 +203,7 @@ def format_console(result: EvaluationResult) -> str:
     rates = {ds: FRAME_RATES.get(str(ds)) for ds in ours.index}
     known = [f"{ds} {1000.0 / r:.3g} ms" for ds, r in rates.items() if r]
     if known:
-        lines.append(("A horizon h is h frames: " + ", ".join(known) + " a frame.")[:100])
+        lines += textwrap.wrap("A horizon h is h frames: " + ", ".join(known) + " a frame.", 99)
     for name, why in result.skipped.items():
         lines.append(f"Skipped {name}: {why}"[:100])
     return "\n".join(lines)

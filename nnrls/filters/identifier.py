@@ -282,8 +282,8 @@ class IdentifierFilter:
     def __setattr__(self, name: str, value: Any) -> None:
         """The filter's counters and settings keep their kinds (``f.k = "x"`` is refused)."""
         least = {"k": 0, "n": 1, "passes": 1}
-        if name in least and (type(value) is not int or value < least[name]):
-            raise ValueError(f"{name} must be an integer >= {least[name]}, got {value!r}")
+        if name in least and (type(value) is not int or not least[name] <= value <= 10**6):
+            raise ValueError(f"{name} must be an integer in [{least[name]}, 1e6], got {value!r}")
         if name == "settings" and not isinstance(value, IdentifierSettings):
             raise TypeError(f"settings must be IdentifierSettings, got {value!r}")
         object.__setattr__(self, name, value)

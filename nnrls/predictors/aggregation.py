@@ -178,6 +178,8 @@ class AggregatePredictor(Predictor):
             raise TypeError(f"name must be a string, got {type(name).__name__}")
         super().__init__(max(e.n_past for e in exps), leads)
         self.experts = [copy.deepcopy(e) for e in exps]
+        rates = {e.fitted_fps for e in exps}  # the rate the experts were fitted at
+        self.fitted_fps = rates.pop() if len(rates) == 1 else None
         self.method: Method = method
         self.reset = reset
         self.loss: Loss = loss

@@ -44,6 +44,7 @@ from .._validation import (
     as_scales,
     check_int,
 )
+from ..data.readers import same_rate
 from ..data.trajectory import check_trajectory_set
 from ..data.windows import MAX_FRAMES, Leads, input_vector, lead_frames, make_windows
 from ..features import FeatureMap
@@ -424,8 +425,9 @@ def _checks_train(fit: Any) -> Any:
     def checked(self: Any, train: Any, *args: Any, **kwargs: Any) -> Any:
         check_trajectory_set("train", train)
         out = fit(self, train, *args, **kwargs)
-        rates = {float(t.fps) for t in train if t.fps}
-        self.fitted_fps = rates.pop() if len(rates) == 1 else None
+        rates = sorted(float(t.fps) for t in train if t.fps)  # one rate (to 0.1 %), or None
+        ok = bool(rates) and same_rate(rates[0], rates[-1])
+        self.fitted_fps = rates[len(rates) // 2] if ok else None
         return out
 
     checked.__train_checked__ = True  # type: ignore[attr-defined]

@@ -312,8 +312,16 @@ def decode(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
                 raise CodecError("an object whose attributes are not a mapping")
             if attrs and not hasattr(obj, "__dict__"):
                 raise CodecError(f"{cls.__qualname__} takes no attributes of its own")
+            own: Any = cls.__setattr__  # a class that checks the kinds of its attributes
+            checked = own is not object.__setattr__ and not dataclasses.is_dataclass(cls)
             for k, x in attrs.items():
-                obj.__dict__[k] = dec(x)
+                if checked and isinstance(k, str):
+                    try:
+                        setattr(obj, k, dec(x))
+                    except (TypeError, ValueError) as exc:
+                        raise CodecError(f"{cls.__qualname__}: {exc}") from exc
+                else:
+                    obj.__dict__[k] = dec(x)
             allowed = set(_slots(cls))
             renamed: dict[str, str] = getattr(cls, "_renamed_slots", {})  # older files' names
             for k, x in slots.items():

@@ -277,6 +277,7 @@ class ConformalPredictor(Predictor):
         self.reset = reset
         self.adaptive = base.adaptive
         self.min_history = base.min_history
+        self.fitted_fps = base.fitted_fps  # the rate its base was fitted at
         self.name = f"{base.name}+aci" if name is None else name
         self._lead_arr = np.array(self._leads, dtype=np.int64)
         self._depth = int(self._lead_arr.max()) + 1

@@ -298,6 +298,9 @@ def _remake(obj: Any, p: Path) -> None:
             kwargs[name] = getattr(obj, name)
         elif par.default is par.empty:
             return  # an option the object does not keep under its name: nothing to check
+    fps = getattr(obj, "fitted_fps", None)
+    if fps is not None and not (type(fps) is float and 1e-3 <= fps <= 1e6):
+        raise ValueError(f"{p}: {cls.__name__}.fitted_fps is {fps!r} (an edited file)")
     for name in ("n_past", "min_history"):  # set after construction by some classes
         value = getattr(obj, name, None)
         if value is not None and not (type(value) is int and 1 <= value <= MAX_FRAMES):

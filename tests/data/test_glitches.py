@@ -73,9 +73,9 @@ def test_millimetre_positions_get_a_unit_hint() -> None:
     which option reads it (it only said the frames were impossible)."""
     t = np.arange(60) / 30.0
     mm = np.column_stack([1000.0 * t, 300.0 + 0 * t, 900.0 + 50.0 * np.sin(t)])
-    with pytest.warns(DataGlitchWarning, match="--unit mm"):
+    with pytest.warns(DataGlitchWarning, match="--unit 0.001"):
         clean_positions(mm, 30.0, "walk-mm")
-    with pytest.warns(DataGlitchWarning, match="walk-mm: the positions reach .* --unit mm"):
+    with pytest.warns(DataGlitchWarning, match="walk-mm: the positions reach .* --unit 0.001"):
         mark_glitches(TrajectorySet([Trajectory(mm, 1, "walk-mm", fps=30.0)], "mine"))
     with pytest.warns(DataGlitchWarning) as record:  # metres: no hint
         clean_positions(np.vstack([np.zeros((2, 3)), mm[2:] / 1000.0]), 30.0, "walk-m")

@@ -387,3 +387,19 @@ def test_numeric_options_edited_out_of_range_are_refused(
     rewrite(path, change)
     with pytest.raises(ValueError, match=match):
         load_predictor(path)
+
+
+def test_an_edited_count_of_passes_is_refused_not_run(tmp_path: Path) -> None:
+    """The identifier's passes edited to 1e20 made loading hang (its check forecast ran
+    them); the codec now sets attributes through a class's own kind checks."""
+    from tests.predictor_zoo import ZOO
+
+    path = Path(ZOO["identifier"][1]().save(tmp_path / "id.npz"))
+
+    def change(state: Any) -> Any:
+        state["dict"]["_filter"]["dict"]["passes"] = 10**20
+        return state
+
+    rewrite(path, change)
+    with pytest.raises(ValueError, match=r"passes must be an integer in \[1, 1e6\]"):
+        load_predictor(path)
