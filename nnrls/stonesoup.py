@@ -56,8 +56,16 @@ from stonesoup.predictor import Predictor as StoneSoupPredictor
 from stonesoup.types.prediction import GaussianStatePrediction, Prediction
 from stonesoup.types.state import State, StateMutableSequence
 
-from ._validation import MAX_MAGNITUDE, FloatArray, as_covariance, as_finite_array, check_range
+from ._validation import (
+    MAX_MAGNITUDE,
+    FloatArray,
+    as_covariance,
+    as_finite_array,
+    check_int,
+    check_range,
+)
 from .data.readers import same_rate
+from .data.trajectory import check_trajectory_set
 from .predictors import Predictor
 
 __all__ = ["NNRLSPredictor", "fit_constant_velocity"]
@@ -230,6 +238,8 @@ def fit_constant_velocity(train: Any, fps: float, max_frames: int = 5000) -> tup
     from stonesoup.models.transition.linear import ConstantVelocity
 
     check_range("fps", fps, 0.0, np.inf, low_open=True, high_open=True)
+    check_trajectory_set("train", train)
+    check_int("max_frames", max_frames)
     series, used = [], 0
     for tr in train:
         P = np.asarray(tr.positions, dtype=float)

@@ -125,6 +125,7 @@ def body_windows(
     `stride`-th frame.
     """
     N = check_int("n_past", n_past)
+    check_int("stride", stride)
     leads = np.asarray(lead_frames(horizon))
     M, L = int(leads[-1]), leads.size
     S_parts, X_parts = [], []
@@ -207,8 +208,8 @@ class BodyPredictor(ABC):
             P = np.asarray(positions, dtype=float)
         except (TypeError, ValueError) as exc:
             raise TypeError("positions must be an array of numbers of shape (T, J, 3)") from exc
-        if P.ndim != 3 or P.shape[2] != 3:
-            raise ValueError(f"positions must have shape (T, J, 3), got {P.shape}")
+        if P.ndim != 3 or P.shape[2] != 3 or P.shape[1] == 0:
+            raise ValueError(f"positions must have shape (T, J, 3), J >= 1, got {P.shape}")
         if np.isinf(P).any():
             raise ValueError("positions must not be infinite (a missing frame is NaN)")
         check_magnitude("positions", P, allow_nan=True)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import MAX_MAGNITUDE, FloatArray, as_covariance, check_range
+from .._validation import MAX_MAGNITUDE, FloatArray, as_covariance, check_int, check_range
 from ..data.windows import Leads
 from .base import residual_covariance
 from .body import BodyPredictor, _blocks, _extrapolate, body_windows
@@ -118,6 +118,8 @@ class BodyKalmanCV(BodyPredictor):
         from ..data.trajectory import Trajectory, TrajectorySet
         from .kalman import KalmanPredictor
 
+        check_int("max_frames", max_frames)
+        check_int("seed", seed, minimum=0)
         pairs = [(t, j) for t in range(len(train)) for j in range(train[t].n_joints)]
         order = np.random.default_rng(seed).permutation(len(pairs))
         trs = [

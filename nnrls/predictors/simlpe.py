@@ -49,6 +49,8 @@ from .._validation import (
     as_finite_array,
     as_parameter,
     as_scales,
+    check_int,
+    check_magnitude,
     reject_non_real,
 )
 from ..data.windows import Leads, lead_frames
@@ -232,6 +234,8 @@ def windows(
     """Whole-body windows ``(P, Y)`` of complete frames: P (S, N, J, 3) the past, Y
     (S, h_L, J, 3) the frames 1..h_L after it, every `stride`-th frame."""
     H = lead_frames(leads)[-1]
+    check_int("n_past", n_past)
+    check_int("stride", stride)
     Ps, Ys = [], []
     for tr in trials:
         X = np.asarray(tr.positions, dtype=float)
@@ -265,7 +269,13 @@ class _SiMLPeBase(BodyPredictor):
     def run_trial(self, positions: Any, label: int = 0, features: Any = None) -> Any:
         """As :meth:`BodyPredictor.run_trial`, for trials of the network's J joints;
         `features`: :meth:`precompute`'s output for these positions (to share it)."""
-        shape = np.shape(positions)
+        reject_non_real("positions", positions)
+        try:
+            shape = np.shape(positions)
+        except ValueError as exc:  # a ragged list
+            raise TypeError("positions must be an array of numbers of shape (T, J, 3)") from exc
+        if features is not None and not isinstance(features, dict):
+            raise TypeError(f"features must be precompute()'s dict, got {type(features).__name__}")
         J = self.weights.n_joints
         if len(shape) == 3 and shape[1] != J:
             raise ValueError(f"positions must have {J} joints (the network's), got {shape[1]}")
@@ -278,10 +288,12 @@ class _SiMLPeBase(BodyPredictor):
     def precompute(self, positions: Any) -> dict[int, tuple[FloatArray, FloatArray, np.ndarray]]:
         """The features of every frame of a trial without missing frames, in one batched
         call (each from its own window only: causal); empty if a frame is missing."""
+        reject_non_real("positions", positions)
         P = np.asarray(positions, dtype=float)
         N = self.n_past
         if P.ndim != 3 or not np.isfinite(P).all() or P.shape[0] < N:
             return {}
+        check_magnitude("positions", P)
         idx = np.arange(N - 1, P.shape[0])
         phi, last = self.weights.features(np.stack([P[k - N + 1 : k + 1] for k in idx]))
         ok = np.ones(P.shape[1], dtype=bool)
