@@ -193,6 +193,7 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     from .data.recordings import sha256
+    from .predictors.persist import model_parts
 
     sel = getattr(pred, "selection", None)
     meta: dict[str, Any] = {
@@ -222,6 +223,14 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
         print(
             f"selected: network {sel.candidate}, adaptation {sel.adaptation.label} "
             "(folds of whole groups: the data's group column, else trials)"
+        )
+    kept = sorted({f"{type(o).__name__} ({o.reset})" for o in model_parts(pred)
+                   if getattr(o, "reset", None) in ("keep", "label")})  # fmt: skip
+    if kept:
+        print(
+            "carried from trial to trial by predict: the state of "
+            + ", ".join(kept)
+            + " (a file's trials run in its order)"
         )
     return 0
 

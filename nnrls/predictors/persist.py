@@ -283,7 +283,7 @@ def _check_options(pred: Any, p: Path) -> None:
     from .body import BodyPredictor
     from .conformal import ConformalCalibrator
 
-    for obj in _parts(pred):
+    for obj in model_parts(pred):
         if isinstance(obj, Predictor | BodyPredictor | ConformalCalibrator):
             _remake(obj, p)
 
@@ -313,7 +313,7 @@ def _remake(obj: Any, p: Path) -> None:
         raise ValueError(f"{p}: an option of its {cls.__name__} is not valid: {exc}") from exc
 
 
-def _parts(obj: Any, depth: int = 0, seen: set[int] | None = None) -> Iterator[Any]:
+def model_parts(obj: Any, depth: int = 0, seen: set[int] | None = None) -> Iterator[Any]:
     """`obj` and every object it holds (through dicts, lists, tuples and the attributes
     of nnrls objects; a filter's own parts are not entered), each once."""
     seen = set() if seen is None else seen
@@ -332,7 +332,7 @@ def _parts(obj: Any, depth: int = 0, seen: set[int] | None = None) -> Iterator[A
     else:
         return
     for child in children:
-        yield from _parts(child, depth + 1, seen)
+        yield from model_parts(child, depth + 1, seen)
 
 
 def _check_filters(pred: Any, p: Path) -> None:
@@ -340,7 +340,7 @@ def _check_filters(pred: Any, p: Path) -> None:
     its state goes through ``load_state_dict`` (finite, definite, shapes; a NaN in a
     gain or a noise is refused there, the codec lets NaN through for missing values),
     which also rebuilds what follows from the state (the constants of a step)."""
-    for obj in _parts(pred):
+    for obj in model_parts(pred):
         if not (hasattr(obj, "load_state_dict") and hasattr(obj, "state_dict")):
             continue
         read = getattr(obj, "_c", None)  # the step's constants as the file has them
