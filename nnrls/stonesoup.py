@@ -124,7 +124,12 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
         self._cache: dict[tuple[str, int, Any], GaussianStatePrediction] = {}
 
     def _frames(self, a: datetime.datetime, b: datetime.datetime) -> int:
-        return round((b - a).total_seconds() * self.fps)
+        try:
+            return round((b - a).total_seconds() * self.fps)
+        except TypeError as exc:  # naive against aware
+            raise ValueError(
+                f"timestamps must be all naive or all time-zone aware ({exc})"
+            ) from exc
 
     def _run(self, track: StateMutableSequence) -> _Run:
         key = str(getattr(track, "id", id(track)))

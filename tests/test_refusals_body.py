@@ -16,6 +16,7 @@ import pytest
 
 from nnrls.data import generate_ti
 from nnrls.data.body import BodySet, BodyTrial
+from nnrls.predictors import ParticlePredictor, StaticNetworkPredictor
 from nnrls.predictors.body import BodyRLSPredictor, body_windows
 from nnrls.predictors.body_kinematic import BodyConstantVelocity, BodyKalmanCV
 from nnrls.predictors.conformal import ConformalCalibrator, ConformalPredictor
@@ -101,6 +102,11 @@ OPTIONS: list[tuple[str, Callable[[], Any], str]] = [
     ("windows stride 0", lambda: body_windows(_bodies(np.random.default_rng(0)), 3, 3, 0),
      "stride"),
     ("calibrator huge", lambda: ConformalCalibrator(10**9), "n_leads"),
+    ("rls F0 matrix", lambda: BodyRLSPredictor(NET, F0=np.eye(3)), "F0"),  # type: ignore[arg-type]
+    ("set of None", lambda: BodySet(None), "trials"),  # type: ignore[arg-type]
+    ("windows of None", lambda: body_windows(None, 3, 3), "trials"),
+    ("static network text", lambda: StaticNetworkPredictor("x"), "feature_map"),  # type: ignore[arg-type]
+    ("particle network text", lambda: ParticlePredictor(feature_map="x"), "feature_map"),  # type: ignore[arg-type]
     ("warm start text", lambda: ConformalPredictor(KalmanPredictor(), warm_start=["2"] * 3),
      "warm_start"),
 ]  # fmt: skip
@@ -120,6 +126,8 @@ def test_body_run_trial_refuses_a_label_the_network_cannot_take() -> None:
         pred.run_trial(P(), 10**20)
     with pytest.raises(ValueError, match="J >= 1"):
         pred.run_trial(np.zeros((30, 0, 3)), 1)
+    with pytest.raises(ValueError, match="T, J >= 1"):  # an empty trial (was an empty result)
+        pred.run_trial(np.zeros((0, 3, 3)), 1)
 
 
 @pytest.mark.parametrize(
@@ -127,7 +135,7 @@ def test_body_run_trial_refuses_a_label_the_network_cannot_take() -> None:
     [([float("nan")], [1.0], [True], "scores"), ([-5.0], [1.0], [True], "scores"),
      ([1.0], [-1.0], [True], "issued"), ([1.0], [float("nan")], [True], "issued"),
      ([1.0], [1.0], ["no"], "mask"), ([1.0], [1.0], [2], "mask"),
-     (["a"], [1.0], [True], "scores")],
+     (["a"], [1.0], [True], "scores"), ([1e300], [1.0], [True], "scores")],
 )  # fmt: skip
 def test_the_calibrator_refuses_bad_scores_and_keeps_its_state(
     scores: Any, issued: Any, mask: Any, name: str

@@ -17,7 +17,7 @@ Examples
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -100,7 +100,10 @@ class BodySet(Sequence[BodyTrial]):
     """Whole-body trials (a data set or one split of it)."""
 
     def __init__(self, trials: Sequence[BodyTrial], name: str = "cmu-body") -> None:
-        self._items = tuple(trials)
+        given: Any = trials
+        if isinstance(given, str | bytes | np.ndarray) or not isinstance(given, Iterable):
+            raise TypeError(f"trials must be a sequence of BodyTrial, got {type(given).__name__}")
+        self._items: tuple[BodyTrial, ...] = tuple(given)
         bad = next((t for t in self._items if not isinstance(t, BodyTrial)), None)
         if bad is not None:
             raise TypeError(

@@ -286,6 +286,8 @@ class IdentifierFilter:
             raise ValueError(f"{name} must be an integer in [{least[name]}, 1e6], got {value!r}")
         if name == "settings" and not isinstance(value, IdentifierSettings):
             raise TypeError(f"settings must be IdentifierSettings, got {value!r}")
+        if name == "shared_v" and type(value) is not bool:
+            raise TypeError(f"shared_v must be True or False, got {value!r}")
         object.__setattr__(self, name, value)
 
     def __init__(

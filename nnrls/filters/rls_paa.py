@@ -146,8 +146,8 @@ class RLSPAAFilter(KronAttributes):
         if cfg.lam2 == 0.0:
             warnings.warn(
                 "lam2=0 is a constant gain K = F phi: the step is stable only while "
-                "phi^T F phi < 2 (for F0 = c I: c |phi|^2 < 2); the health checks catch a "
-                "divergence, but choose F0 accordingly",
+                "phi^T F phi < 2 (for F0 = c I: c |phi|^2 < 2); the health checks catch "
+                "only an overflow, so choose F0 accordingly",
                 UserWarning,
                 stacklevel=2,
             )

@@ -151,6 +151,8 @@ class AggregatePredictor(Predictor):
         "loss": LOSSES,
     }
 
+    _derived = ("_depth", "_lead_arr", "_leads")
+
     def __init__(
         self,
         experts: Sequence[Predictor],

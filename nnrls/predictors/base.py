@@ -449,6 +449,8 @@ def network_dims(
     (its ``leads``; 1..n_outputs/3 by default); a predictor that is given other values
     raises here, at construction, rather than with a shape error later.
     """
+    if not isinstance(feature_map, FeatureMap):
+        raise TypeError(f"feature_map must be a FeatureMap, got {type(feature_map).__name__}")
     N, leads = feature_map.n_past, feature_map.leads
     if feature_map.n_outputs != 3 * len(leads):
         raise ValueError(

@@ -126,6 +126,7 @@ def body_windows(
     """
     N = check_int("n_past", n_past)
     check_int("stride", stride)
+    check_body_set("trials", trials)
     leads = np.asarray(lead_frames(horizon))
     M, L = int(leads[-1]), leads.size
     S_parts, X_parts = [], []
@@ -139,7 +140,7 @@ def body_windows(
             ok = np.isfinite(past).all(axis=1) & np.isfinite(fut).all(axis=1)
             S_parts.append(s[ok])
             X_parts.append(fut[ok])
-    if not S_parts:
+    if not sum(len(s) for s in S_parts):
         raise ValueError(f"no complete windows of n_past={N} and horizon={M} in the trials")
     return np.concatenate(S_parts), np.concatenate(X_parts)
 
@@ -208,8 +209,8 @@ class BodyPredictor(ABC):
             P = np.asarray(positions, dtype=float)
         except (TypeError, ValueError) as exc:
             raise TypeError("positions must be an array of numbers of shape (T, J, 3)") from exc
-        if P.ndim != 3 or P.shape[2] != 3 or P.shape[1] == 0:
-            raise ValueError(f"positions must have shape (T, J, 3), J >= 1, got {P.shape}")
+        if P.ndim != 3 or P.shape[2] != 3 or P.shape[1] == 0 or P.shape[0] == 0:
+            raise ValueError(f"positions must have shape (T, J, 3), T, J >= 1, got {P.shape}")
         if np.isinf(P).any():
             raise ValueError("positions must not be infinite (a missing frame is NaN)")
         check_magnitude("positions", P, allow_nan=True)
@@ -256,6 +257,16 @@ class BodyPredictor(ABC):
         return BodyForecast(
             np.arange(first, first + K), means, covs, targets, valid, steps, self.leads
         )
+
+
+def _scalar_gain(F0: Any) -> float:
+    """One initial gain for every filter of a whole-body bank (F0 times the identity)."""
+    value = as_parameter("F0", F0)
+    if np.ndim(value) != 0:
+        raise TypeError(
+            f"F0 must be a real number (one gain for every filter), got {np.shape(value)}"
+        )
+    return float(value)
 
 
 def _checks_body_train(fit: Any) -> Any:
@@ -340,7 +351,7 @@ class BodyRLSPredictor(BodyPredictor):
         from ..filters import RLSPAAConfig
 
         self.feature_map = feature_map
-        self.F0 = float(as_parameter("F0", F0))
+        self.F0 = _scalar_gain(F0)
         self.reset, self.options = reset, dict(options)
         RLSPAAConfig.build(None, **self.options)  # the bank's options, checked now
         m = 3 * self.n_leads

@@ -46,6 +46,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from .._validation import (
+    MAX_MAGNITUDE,
     FloatArray,
     as_scales,
     check_choice,
@@ -90,6 +91,9 @@ class ConformalCalibrator:
     >>> np.round(cal.coverage, 2), bool((cal.alpha_min >= -cal.gamma).all())
     (array([0.9, 0.9]), True)
     """
+
+    #: what follows from the options (a model file's copy is checked against it)
+    _derived = ("target", "chi2", "n_warm")
 
     def __init__(
         self,
@@ -157,8 +161,8 @@ class ConformalCalibrator:
             raise TypeError(f"scores must be {L} numbers (squared radii)") from exc
         if s.shape != (L,):
             raise ValueError(f"scores must have shape ({L},), got {s.shape}")
-        if not (np.isfinite(s[m]) & (s[m] >= 0)).all():
-            raise ValueError("scores must be finite and non-negative where mask is True")
+        if not (np.isfinite(s[m]) & (s[m] >= 0) & (s[m] <= MAX_MAGNITUDE)).all():
+            raise ValueError("scores must be in [0, 1e30] where mask is True")
         c = as_scales("issued", issued, L)
         rows = np.flatnonzero(m)
         self._update(rows.tolist(), s[rows].tolist(), c[rows].tolist())
@@ -244,6 +248,8 @@ class ConformalPredictor(Predictor):
     _forecast_state = ("_raw", "_mu", "_blocks", "_scale", "_stamp", "_issued")
 
     _choices: ClassVar[dict[str, tuple[str, ...]]] = {"reset": ("keep", "trial")}
+
+    _derived = ("_depth", "_lead_arr", "_leads")
 
     def __init__(
         self,

@@ -239,10 +239,9 @@ def load_predictor(path: str | Path, *, allow_pickle: bool = False) -> Predictor
     except RecursionError:
         raise ValueError(f"{p}: its state.json nests too deeply (an edited file)") from None
     except (CodecError, ValueError, UnicodeDecodeError) as exc:
-        raise ValueError(
-            f"{p} cannot be read by nnrls {_version()} (written by nnrls "
-            f"{header.get('nnrls_version')}): {exc}"
-        ) from exc
+        written = header.get("nnrls_version")
+        by = "" if written == _version() else f" (written by nnrls {written})"
+        raise ValueError(f"{p} cannot be read by nnrls {_version()}{by}: {exc}") from exc
     if not isinstance(pred, Predictor) or qualified_name(type(pred)) != header["class"]:
         raise ValueError(f"{p} does not hold the predictor its header names")
     if (pred.n_past, pred.horizon) != (header["n_past"], header["horizon"]):
@@ -308,9 +307,14 @@ def _remake(obj: Any, p: Path) -> None:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            cls(**kwargs)
+            fresh = cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{p}: an option of its {cls.__name__} is not valid: {exc}") from exc
+    for name in getattr(cls, "_derived", ()):  # what follows from the options, as made
+        a: Any = getattr(obj, name, None)
+        b: Any = getattr(fresh, name, None)
+        if type(a) is not type(b) or not np.array_equal(a, b):
+            raise ValueError(f"{p}: {cls.__name__}.{name} does not follow from its options")
 
 
 def model_parts(obj: Any, depth: int = 0, seen: set[int] | None = None) -> Iterator[Any]:

@@ -47,16 +47,16 @@ from .._validation import (
     FloatArray,
     as_covariance_blocks,
     as_finite_array,
-    as_parameter,
     as_scales,
     check_int,
     check_magnitude,
     reject_non_real,
 )
+from ..data.body import check_body_set
 from ..data.windows import Leads, lead_frames
 from ..filters import RLSPAABank
 from .base import residual_covariance
-from .body import BodyPredictor
+from .body import BodyPredictor, _scalar_gain
 
 __all__ = ["SiMLPePredictor", "SiMLPeRLSPredictor", "SiMLPeWeights", "dct_matrix", "windows"]
 
@@ -234,6 +234,7 @@ def windows(
     """Whole-body windows ``(P, Y)`` of complete frames: P (S, N, J, 3) the past, Y
     (S, h_L, J, 3) the frames 1..h_L after it, every `stride`-th frame."""
     H = lead_frames(leads)[-1]
+    check_body_set("trials", trials)
     check_int("n_past", n_past)
     check_int("stride", stride)
     Ps, Ys = [], []
@@ -398,7 +399,7 @@ class SiMLPeRLSPredictor(_SiMLPeBase):
             raise ValueError(f"reset must be 'trial' or 'keep', got {reset!r}")
         from ..filters import RLSPAAConfig
 
-        self.F0 = float(as_parameter("F0", F0))
+        self.F0 = _scalar_gain(F0)
         self.reset, self.options = reset, dict(options)
         RLSPAAConfig.build(None, **self.options)  # the bank's options, checked now
         L, D = self.n_leads, 3 * weights.n_joints

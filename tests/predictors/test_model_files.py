@@ -403,3 +403,24 @@ def test_an_edited_count_of_passes_is_refused_not_run(tmp_path: Path) -> None:
     rewrite(path, change)
     with pytest.raises(ValueError, match=r"passes must be an integer in \[1, 1e6\]"):
         load_predictor(path)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("chi2", 1e-6), ("target", -1.0), ("n_warm", 10**20)]
+)
+def test_a_calibrator_edited_beyond_its_options_is_refused(
+    tmp_path: Path, field: str, value: Any
+) -> None:
+    """What follows from the calibrator's options (its chi-square quantile, target, warm-up
+    count) is checked against them: chi2 = 1e-6 made the ellipsoids 13,000 times larger."""
+    from tests.predictor_zoo import ZOO
+
+    path = Path(ZOO["conformal"][1]().save(tmp_path / "c.npz"))
+
+    def change(state: Any) -> Any:
+        state["dict"]["calibrator"]["dict"][field] = value
+        return state
+
+    rewrite(path, change)
+    with pytest.raises(ValueError, match=f"{field} does not follow from its options"):
+        load_predictor(path)
