@@ -34,18 +34,20 @@ def run_options(args: argparse.Namespace) -> dict[str, Any]:
     return {k: getattr(args, k) for k in keys}
 
 
-def need_frames(args: argparse.Namespace) -> int:
+def need_frames(args: argparse.Namespace, ts: Any = None) -> int:
     """Frames a trial or segment needs: one window of N past positions and the farthest
-    lead time (M, or the farthest --lead-ms at --fps when both are given)."""
+    lead time (M, or the farthest --lead-ms at --fps, else at the rate of the trials
+    `ts`)."""
     far = int(args.horizon)
-    if getattr(args, "lead_ms", None) and getattr(args, "fps", None):
+    fps = getattr(args, "fps", None) or next((t.fps for t in ts or [] if t.fps), None)
+    if getattr(args, "lead_ms", None) and fps:
         import warnings
 
         from .data.windows import leads_from_ms
 
         with warnings.catch_warnings():  # said once, where the lead times are set
             warnings.simplefilter("ignore")
-            far = leads_from_ms(args.lead_ms, float(args.fps))[-1]
+            far = leads_from_ms(args.lead_ms, float(fps))[-1]
     return int(args.n_past) + far
 
 
@@ -108,7 +110,7 @@ def _plural(n: int, word: str) -> str:
 def check_trials(ts: Any, minimum: int, what: str, args: argparse.Namespace) -> None:
     """Refuse fewer than `minimum` trials, or trials none of which holds one window and
     its target, with the remedy (``--segment``, a shorter history or lead)."""
-    need = need_frames(args)
+    need = need_frames(args, ts)
     if len(ts) == 0:
         raise UsageError(
             f"no trial of {args.data} holds a valid frame (see the warnings above: check the "
@@ -183,6 +185,12 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
     rec = read_user_data(args)
     ts = rec.trajectories
     check_trials(ts, 2, f"fitting {args.method}", args)
+    rates = sorted({float(t.fps) for t in ts if t.fps})
+    if rates and rates[-1] > 1.001 * rates[0]:
+        _warn(
+            f"the trials are at {_rates(rates)} fps: lead times and windows are frames, which "
+            "are different times at each rate (resample the recordings to one rate)"
+        )
     if log:
         log(f"fitting {args.method} on {_plural(len(ts), 'trial')} ({ts.n_frames} frames) "
             f"of {args.data}")  # fmt: skip

@@ -310,3 +310,30 @@ def test_a_model_fitted_at_one_rate_records_it_in_its_checked_state(kalman_model
     from nnrls.predictors import load_predictor
 
     assert load_predictor(kalman_model).fitted_fps == 20.0
+
+
+def test_a_lead_time_longer_than_the_trials_is_refused_at_the_data_rate(
+    data_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    """Without --fps the check took the lead in frames as 3: a ZeroDivisionError in
+    training."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    df = pd.read_csv(data_csv)
+    timed = tmp_path / "t.csv"
+    df.assign(t=df.frame / 20.0).to_csv(timed, index=False)
+    assert main(["train", "--data", str(timed), "--quick", "--lead-ms", "100000", "--method",
+                 "kalman-cv", "--quiet", "--out", str(tmp_path / "x.npz")]) == 2  # fmt: skip
+    one_line(capsys, "needs trials of at least 2003 frames")
+
+
+def test_a_csv_read_with_a_unit_is_cleaned_in_metres(tmp_path: Path) -> None:
+    """--unit was applied after the impossible-frame check: millimetre data lost most
+    frames even with --unit 0.001."""
+    from nnrls.data.recordings import read_recordings
+
+    df = generate_ti(trials_per_class=2, seed=3).to_pandas().drop(columns=["label_name"])
+    mm = tmp_path / "mm.csv"
+    df.assign(x=df.x * 1000, y=df.y * 1000, z=df.z * 1000).to_csv(mm, index=False)
+    metres = read_recordings(tmp_path / "mm.csv", fps=20.0, unit=0.001).trajectories
+    assert metres.n_frames == len(df)

@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from .._validation import check_range
+from .glitches import clean_positions
 from .readers import _label_map, read_asf_amc, read_bvh, read_bvh_joints, read_csv, same_rate
 from .trajectory import Trajectory, TrajectorySet
 
@@ -197,12 +198,16 @@ def read_recordings(
     for f in files:
         suffix = f.suffix.lower()
         if suffix == ".csv":
+            scaled = unit is not None and unit != 1.0  # cleaned in metres, after scaling
             ts = read_csv(f, fps=fps, resample=resample, label_names=label_names,
-                          default_fps=default_fps)  # fmt: skip
+                          default_fps=default_fps, clean=not scaled)  # fmt: skip
             for tr in ts:
                 tid = tr.trial_id if len(files) == 1 else f"{f.stem}/{tr.trial_id}"
                 pos = tr.positions * (unit or 1.0)
-                out.append(dataclasses.replace(tr, positions=pos, trial_id=tid, source=str(f)))
+                if scaled and tr.fps:
+                    pos, _ = clean_positions(pos, tr.fps, tid)
+                if len(pos):
+                    out.append(dataclasses.replace(tr, positions=pos, trial_id=tid, source=str(f)))
             continue
         lab = to_int[named[f]] if f in named else 1
         name = names.get(lab, "")

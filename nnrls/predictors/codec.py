@@ -61,11 +61,19 @@ def qualified_name(obj: Any) -> str:
     return f"{obj.__module__}:{obj.__qualname__}"
 
 
+#: The packages whose modules a file may name: importing them only defines things (the
+#: command line, ``nnrls.__main__``, the demo and the benchmarks run when imported).
+SAFE_PACKAGES = ("nnrls.predictors", "nnrls.filters", "nnrls.features", "nnrls.gaussian",
+                 "nnrls.activations", "nnrls.parameterization", "nnrls.data",
+                 "nnrls.evaluation", "nnrls.training", "nnrls.training_simlpe")  # fmt: skip
+
+
 def _allowed(name: str) -> bool:
     module, _, qual = name.partition(":")
     if name in EXTRA_ALLOWED:
         return True
-    return (module == "nnrls" or module.startswith("nnrls.")) and bool(qual)
+    safe = any(module == p or module.startswith(p + ".") for p in SAFE_PACKAGES)
+    return safe and bool(qual)
 
 
 def _resolve(name: str, what: str) -> Any:
@@ -299,8 +307,14 @@ def decode(tree: Any, arrays: dict[str, np.ndarray]) -> Any:
             if not isinstance(func, types.FunctionType) or not _allowed(qualified_name(func)):
                 raise CodecError(f"a method {fname!r} that {type(owner).__qualname__} lacks")
             return types.MethodType(func, owner)
-        if tag == "name":
-            return _resolve(n.get("v", ""), "a function")
+        if tag == "name":  # a class, or one of the few functions a model holds
+            obj = _resolve(n.get("v", ""), "a function")
+            if not isinstance(obj, type) and n.get("v") not in EXTRA_ALLOWED:
+                raise CodecError(
+                    f"the file names the function {n.get('v')!r}, which a model "
+                    "may not hold (a function in an attribute would be called)"
+                )
+            return obj
         if tag == "object":
             cls = _resolve(n.get("class", ""), "a class")
             if not isinstance(cls, type):

@@ -98,6 +98,13 @@ def save_predictor(pred: Predictor, path: str | Path, meta: dict[str, Any] | Non
 
     if not isinstance(pred, Predictor):
         raise TypeError(f"pred must be a Predictor, got {type(pred).__name__}")
+    try:  # a file that loading would refuse is not written (an unfitted predictor, say)
+        _check_runs(copy.deepcopy(pred), Path(path))
+    except ValueError as exc:
+        raise ValueError(
+            f"cannot save this {type(pred).__name__}: it cannot forecast yet (fit it first): "
+            f"{exc.__cause__ or exc}"
+        ) from exc
     try:
         tree, arrays = encode(pred)
         meta_json = json.loads(json.dumps(dict(meta or {}), default=str))
@@ -297,6 +304,8 @@ def _remake(obj: Any, p: Path) -> None:
             kwargs[name] = getattr(obj, name)
         elif par.default is par.empty:
             return  # an option the object does not keep under its name: nothing to check
+    if "horizon" in kwargs and isinstance(getattr(obj, "leads", None), tuple):
+        kwargs["horizon"] = obj.leads  # the lead times (the attribute horizon is the last)
     fps = getattr(obj, "fitted_fps", None)
     if fps is not None and not (type(fps) is float and 1e-3 <= fps <= 1e6):
         raise ValueError(f"{p}: {cls.__name__}.fitted_fps is {fps!r} (an edited file)")

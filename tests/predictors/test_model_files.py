@@ -424,3 +424,52 @@ def test_a_calibrator_edited_beyond_its_options_is_refused(
     rewrite(path, change)
     with pytest.raises(ValueError, match=f"{field} does not follow from its options"):
         load_predictor(path)
+
+
+@pytest.mark.parametrize("method", ["nn-static", "const-velocity", "kalman-cv"])
+def test_models_with_gapped_lead_times_load_as_made(tmp_path: Path, method: str) -> None:
+    """Loading remakes a predictor from its options: with lead times (2, 5) its horizon
+    option is the lead times, not the farthest one (which means 1..5)."""
+    from nnrls.features import MLPFeatureMap
+    from nnrls.predictors import ConstantVelocityPredictor, StaticNetworkPredictor
+
+    if method == "nn-static":
+        g = np.random.default_rng(0)
+        hidden = [(0.3 * g.normal(size=(11, 8)), np.zeros(8))]
+        last = (0.05 * g.normal(size=(8, 6)), np.zeros(6))
+        net = MLPFeatureMap(hidden, last, lead_times=(2, 5))
+        pred: Any = StaticNetworkPredictor(net).fit(TRAIN)
+    elif method == "const-velocity":
+        pred = ConstantVelocityPredictor(horizon=(2, 5), cov=1e-4 * np.eye(6))
+    else:
+        pred = KalmanPredictor("cv", horizon=(2, 5))
+    back = load_predictor(pred.save(tmp_path / "g.npz"))
+    assert back.leads == (2, 5)
+
+
+@pytest.mark.parametrize(
+    "name", ["nnrls.__main__:x", "nnrls.cli:main", "nnrls.evaluation.runner:evaluate"]
+)
+def test_a_file_naming_code_that_runs_when_imported_or_called_is_refused(
+    tmp_path: Path, name: str
+) -> None:
+    """Importing nnrls.__main__ ran the command line; a function in an attribute
+    (``_start = nnrls.cli:main``) was called by the predictor."""
+    path = kalman_file(tmp_path)
+
+    def change(state: Any) -> Any:
+        state["dict"]["_start"] = {"$": "name", "v": name}
+        return state
+
+    rewrite(path, change)
+    with pytest.raises(ValueError, match=r"not an allowed nnrls one|may not hold"):
+        load_predictor(path)
+
+
+def test_an_unfitted_predictor_is_not_saved(tmp_path: Path) -> None:
+    """It saved, then loading called the file 'damaged or edited'."""
+    from nnrls.predictors import StaticNetworkPredictor
+
+    with pytest.raises(ValueError, match=r"cannot forecast yet .fit it first"):
+        StaticNetworkPredictor(NET).save(tmp_path / "u.npz")
+    assert not (tmp_path / "u.npz").exists()
