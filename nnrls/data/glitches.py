@@ -143,8 +143,8 @@ def unit_hint(positions: FloatArray) -> str:
         return ""
     return (
         f"the positions reach {far:.4g} m from the origin: if the file is in millimetres "
-        "or centimetres, give --unit 0.001 or --unit 0.01 (metres per unit; unit= in the "
-        "readers)"
+        "or centimetres, give --unit 0.001 or --unit 0.01 (metres per unit; unit= of "
+        "read_recordings and read_bvh)"
     )
 
 

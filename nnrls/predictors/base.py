@@ -39,9 +39,7 @@ import numpy as np
 from .._validation import (
     FloatArray,
     as_finite_array,
-    as_position,
     as_positions,
-    as_scales,
     check_int,
 )
 from ..data.readers import same_rate
@@ -49,6 +47,7 @@ from ..data.trajectory import check_trajectory_set
 from ..data.windows import MAX_FRAMES, Leads, input_vector, lead_frames, make_windows
 from ..features import FeatureMap
 from ..filters.errors import FilterDivergenceError
+from .checks import as_position, as_scales
 from .guard import Snapshot, guarded, is_guarded
 from .result import TrialResult, _frozen
 

@@ -54,7 +54,6 @@ from .._validation import (
     FloatArray,
     as_covariance,
     as_parameter,
-    as_scales,
     check_int,
     check_magnitude,
     reject_non_real,
@@ -64,6 +63,7 @@ from ..data.windows import MAX_FRAMES, Leads, lead_frames, smooth_positions
 from ..features import FeatureMap
 from ..filters import RLSPAABank
 from .base import residual_covariance
+from .checks import as_scales
 from .guard import guarded
 from .labels import MAX_LABEL
 

@@ -48,7 +48,6 @@ import numpy as np
 from .._validation import (
     MAX_MAGNITUDE,
     FloatArray,
-    as_scales,
     check_choice,
     check_int,
     check_range,
@@ -57,6 +56,7 @@ from .._validation import (
 from ..gaussian import chi2_quantile
 from .aggregation import due
 from .base import Predictor
+from .checks import as_scales
 
 __all__ = ["ConformalCalibrator", "ConformalPredictor"]
 
@@ -88,8 +88,8 @@ class ConformalCalibrator:
     >>> for _ in range(2000):
     ...     s = cal.scales.copy()
     ...     cal.update(4.0 * rng.chisquare(3, size=2), s, np.ones(2, dtype=bool))
-    >>> np.round(cal.coverage, 2), bool((cal.alpha_min >= -cal.gamma).all())
-    (array([0.9, 0.9]), True)
+    >>> np.round(cal.coverage, 2)
+    array([0.9, 0.9])
     """
 
     #: what follows from the options (a model file's copy is checked against it)

@@ -45,9 +45,7 @@ import numpy as np
 
 from .._validation import (
     FloatArray,
-    as_covariance_blocks,
     as_finite_array,
-    as_scales,
     check_int,
     check_magnitude,
     reject_non_real,
@@ -57,6 +55,7 @@ from ..data.windows import Leads, lead_frames
 from ..filters import RLSPAABank
 from .base import residual_covariance
 from .body import BodyPredictor, _scalar_gain
+from .checks import as_covariance_blocks, as_scales
 
 __all__ = ["SiMLPePredictor", "SiMLPeRLSPredictor", "SiMLPeWeights", "dct_matrix", "windows"]
 
