@@ -23,7 +23,7 @@ import numpy as np
 
 from .._validation import FloatArray, check_choice
 from .body import BodyPredictor
-from .conformal import ConformalCalibrator
+from .conformal import ConformalCalibrator, squared_radii
 
 __all__ = ["BodyConformalPredictor"]
 
@@ -108,11 +108,7 @@ class BodyConformalPredictor(BodyPredictor):
             j = np.flatnonzero(ok)
             if not j.size:
                 continue
-            C = blocks[j, li]
-            try:
-                d2 = np.sum(e[j] * np.linalg.solve(C, e[j][..., None])[..., 0], axis=-1)
-            except np.linalg.LinAlgError:  # a singular block: its pseudo-inverse
-                d2 = np.einsum("ni,nij,nj->n", e[j], np.linalg.pinv(C), e[j])
+            d2 = squared_radii(e[j], blocks[j, li])
             rows += (j * L + li).tolist()
             scores += d2.tolist()
             issued += scale[j, li].tolist()

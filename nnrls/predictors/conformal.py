@@ -58,7 +58,7 @@ from .aggregation import due
 from .base import Predictor
 from .checks import as_scales
 
-__all__ = ["ConformalCalibrator", "ConformalPredictor"]
+__all__ = ["ConformalCalibrator", "ConformalPredictor", "squared_radii"]
 
 
 class ConformalCalibrator:
@@ -206,6 +206,16 @@ class ConformalCalibrator:
             scales[j] = scale
 
 
+def squared_radii(e: FloatArray, C: FloatArray) -> FloatArray:
+    """Squared Mahalanobis radii :math:`e_n^T C_n^{-1} e_n` of errors (n, d) under blocks
+    (n, d, d) (a singular block by its pseudo-inverse): the scores of the calibration."""
+    try:
+        out: FloatArray = np.sum(e * np.linalg.solve(C, e[..., None])[..., 0], axis=-1)
+    except np.linalg.LinAlgError:  # a singular block: its pseudo-inverse
+        out = np.einsum("ni,nij,nj->n", e, np.linalg.pinv(C), e)
+    return out
+
+
 class ConformalPredictor(Predictor):
     r"""A predictor whose ellipsoids are calibrated online by adaptive conformal inference.
 
@@ -345,12 +355,7 @@ class ConformalPredictor(Predictor):
             return
         li = np.flatnonzero(ok)
         s = slot[li]
-        e = p - self._mu[s, li]
-        C = self._blocks[s, li]
-        try:
-            d2 = np.sum(e * np.linalg.solve(C, e[..., None])[..., 0], axis=-1)
-        except np.linalg.LinAlgError:  # a singular block: its pseudo-inverse
-            d2 = np.einsum("ni,nij,nj->n", e, np.linalg.pinv(C), e)
+        d2 = squared_radii(p - self._mu[s, li], self._blocks[s, li])
         self.calibrator._update(li.tolist(), d2.tolist(), self._scale[s, li].tolist())
 
     def _make(self, k: int) -> None:
