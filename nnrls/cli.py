@@ -283,7 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument(
         "--out", required=True, metavar="CSV", help="forecasts: trial, frame, horizon, lead_ms, "
         "x, y, z, cov_xx, cov_xy, cov_xz, cov_yy, cov_yz, cov_zz; `frame` is the frame k the "
-        "forecast is made at, for frame k + horizon (lead_ms: horizon in milliseconds); "
+        "forecast is made at (the file's frame number), for frame k + horizon (lead_ms: "
+        "horizon in milliseconds); "
         "trials run in the file's order (a model with reset=keep or 'label' parts, as "
         "mix-cv's weights and calibration, carries their state from one trial to the next; "
         "train says which)",

@@ -132,6 +132,7 @@ def cmd_data(args: argparse.Namespace) -> int:
             base = name.removesuffix("-body")
             if name not in every and base in every:
                 every[name] = f"every joint of the {base} files (whole-body forecasts)"
+        width = max(len(n) for n in every)
         for name, text in every.items():
             files = dataset_files(name.removesuffix("-body") if name not in DATASETS else name)
             missing = []
@@ -141,9 +142,11 @@ def cmd_data(args: argparse.Namespace) -> int:
                 except (DataNotFoundError, DataCorruptError):
                     missing.append(rel)
             state = "generated" if not files else ("ready" if not missing else "missing")
-            print(f"  {name:<10} {state:<9} {text}")
+            if not files:  # said once, in the state column
+                text = text.removesuffix(" (generated)")
+            print(f"  {name:<{width}} {state:<9} {text}")
             for rel in missing:
-                print(f"             missing: {rel}")
+                print(f"  {'':<{width}} missing:  {rel}")
         return 0
     bad = [n for n in args.datasets if n not in DOWNLOADABLE]
     if bad:
@@ -457,7 +460,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
 def cmd_benchmark(args: argparse.Namespace) -> int:
     """``nnrls benchmark``: the step table (:mod:`nnrls.bench`)."""
     from .bench import format_table, run_step_benchmark, write_json
-    from .cli_user import check_output
+    from .cli_user import check_output, note_replacing
 
     if args.rounds > 10_000:
         raise UsageError(
@@ -467,5 +470,6 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     us = run_step_benchmark(rounds=args.rounds, progress=_progress(args))
     print(format_table(us))
     if out is not None:
+        note_replacing(out, "--out")
         print(f"wrote {write_json(us, out, rounds=args.rounds)}")
     return 0

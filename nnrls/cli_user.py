@@ -73,33 +73,40 @@ def read_user_data(
 ) -> Any:
     """``--data`` (and its options) as :class:`~nnrls.data.recordings.Recordings`; `fps`
     is the frame rate to assume when neither the file nor ``--fps`` gives one."""
+    import warnings
+
     from .data.recordings import read_recordings, split_segments
 
-    try:
-        rec = read_recordings(
-            args.data,
-            fps=args.fps,
-            default_fps=fps,
-            joint=args.joint,
-            unit=args.unit,
-            labels=args.labels,
-            resample=args.resample,
-            label_names=label_names,
-        )
-        if getattr(args, "segment", None) is not None:
-            ts = split_segments(rec.trajectories, args.segment, need=need_frames(args))
-            rec = type(rec)(ts, rec.files)
-    except (OSError, ValueError) as exc:
-        raise UsageError(str(exc)) from exc
+    with warnings.catch_warnings(record=True) as said:  # shown unless refused below
+        warnings.simplefilter("always")
+        try:
+            rec = read_recordings(
+                args.data,
+                fps=args.fps,
+                default_fps=fps,
+                joint=args.joint,
+                unit=args.unit,
+                labels=args.labels,
+                resample=args.resample,
+                label_names=label_names,
+            )
+            if getattr(args, "segment", None) is not None:
+                ts = split_segments(rec.trajectories, args.segment, need=need_frames(args))
+                rec = type(rec)(ts, rec.files)
+        except (OSError, ValueError) as exc:
+            raise UsageError(str(exc)) from exc
     if getattr(args, "unit", None) is None:  # positions no room holds, unless the unit is given
         from .data.glitches import unit_hint
 
-        far = next((t for t in rec.trajectories if unit_hint(t.positions)), None)
-        if far is not None:
+        far = [t for t in rec.trajectories if unit_hint(t.positions)]
+        if far:  # one line, not a warning a trial before it
+            n = len(rec.trajectories)
             raise UsageError(
-                f"{args.data}: trial {far.trial_id}: {unit_hint(far.positions)}; or give "
-                "--unit 1 to read them as metres"
+                f"{args.data}: {len(far)} of {_plural(n, 'trial')} (the first {far[0].trial_id}"
+                f"): {unit_hint(far[0].positions)}; or give --unit 1 to read them as metres"
             )
+    for w in said:
+        warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     return rec
 
 
@@ -172,9 +179,14 @@ def check_output(path: str, option: str) -> Path:
             f"{option} {path}: cannot write into {probe} ({exc.strerror}); give a path in a "
             "folder you can write"
         ) from exc
-    if p.exists():  # replaced as cp would, but not without a word
-        print(f"note: {option} {path} exists and will be replaced", file=sys.stderr)
     return p
+
+
+def note_replacing(path: Path, option: str) -> None:
+    """Say that an existing output is about to be replaced (as cp would, but not without
+    a word): called just before the write, so no note precedes a refusal."""
+    if path.exists():
+        print(f"note: {option} {path} exists and is replaced", file=sys.stderr)
 
 
 def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
@@ -219,6 +231,7 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
             "candidate": sel.candidate,
             "adaptation": sel.adaptation.label,
         }
+    note_replacing(out, "--out")
     path = pred.save(out, meta=meta)
     from .data.windows import lead_ms
 
@@ -241,6 +254,16 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
             + " (a file's trials run in its order)"
         )
     return 0
+
+
+def _recordings(data: str) -> bool:
+    """Whether `data` names BVH or AMC files (which need a joint), not CSV files."""
+    from .data.recordings import _files
+
+    try:
+        return any(f.suffix.lower() != ".csv" for f in _files(Path(data)))
+    except (OSError, ValueError):  # read_user_data says what is wrong with it
+        return False
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -293,9 +316,13 @@ def cmd_predict(args: argparse.Namespace) -> int:
             ) from exc
     model_fps = trained[0] if len(trained) == 1 else None
     table = pred.labels
+    joint = meta.get("joint")
+    if args.joint is None and isinstance(joint, str) and joint and _recordings(args.data):
+        args.joint = joint  # a BVH or AMC file: the joint the model was trained on
+        print(f"note: forecasting {joint}, the model's joint (--joint NAME for another)",
+              file=sys.stderr)  # fmt: skip
     rec = read_user_data(args, label_names=table, fps=model_fps)
     ts = rec.trajectories
-    joint = meta.get("joint")
     if isinstance(joint, str) and args.joint is not None and args.joint != joint:
         _warn(f"--joint {args.joint}: the model was trained on {joint}; its forecasts assume "
               f"that joint's motion (give --joint {joint}, or train on {args.joint})")  # fmt: skip
@@ -336,7 +363,16 @@ def cmd_predict(args: argparse.Namespace) -> int:
             for b, h in enumerate(pred.leads):
                 sl = slice(3 * b, 3 * b + 3)
                 C = cov[sl, sl]
-                rows.append([tr.trial_id, k, h, ms[b], *mean[sl], *(C[i, j] for i, j in iu)])
+                rows.append(
+                    [
+                        tr.trial_id,
+                        tr.first_frame + k,
+                        h,
+                        ms[b],
+                        *mean[sl],
+                        *(C[i, j] for i, j in iu),
+                    ]
+                )
     cols = ["trial", "frame", "horizon", "lead_ms", "x", "y", "z",
             "cov_xx", "cov_xy", "cov_xz", "cov_yy", "cov_yz", "cov_zz"]  # fmt: skip
     df = pd.DataFrame(rows, columns=cols)
@@ -347,6 +383,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
             "model needs, or hold no valid frame (see the warnings); nothing was written"
         )
     out.parent.mkdir(parents=True, exist_ok=True)
+    note_replacing(out, "--out")
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
         df.to_csv(tmp, index=False)
@@ -358,5 +395,6 @@ def cmd_predict(args: argparse.Namespace) -> int:
         f"{_plural(pred.n_leads, 'lead time')} a frame)"
     )
     if save is not None:
+        note_replacing(save, "--save-model")
         print(f"wrote {pred.save(save)} (with the state adapted on these trials)")
     return 0

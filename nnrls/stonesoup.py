@@ -199,7 +199,8 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
         if h != 0 and h not in leads:
             raise ValueError(
                 f"NNRLSPredictor forecasts 0 or {', '.join(map(str, leads))} frames ahead at "
-                f"{self.fps:g} fps (the predictor's lead times), asked for {h} frames"
+                f"{self.fps:g} fps (the predictor's lead times), asked for {h} frames "
+                f"({1000 * h / self.fps:.4g} ms): fit it with that lead time (--lead-ms)"
             )
         P = as_covariance("covar", state.covar, 3)
         run = self._run(prior)

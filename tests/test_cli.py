@@ -48,7 +48,10 @@ def test_data_list_reports_missing_files(
     monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
     assert main(["data", "list"]) == 0
     out = capsys.readouterr().out
-    assert "tv         generated" in out and "kinect     missing" in out
+    rows = {line.split()[0]: line for line in out.splitlines()[1:] if line.startswith("  ")}
+    assert rows["tv"].split()[1] == "generated" and rows["kinect"].split()[1] == "missing"
+    starts = {line.index(line.split()[1]) for n, line in rows.items() if n != "missing:"}
+    assert len(starts) == 1, out  # one column for the state, whatever the name's length
 
 
 def test_reproduce_command(data_dir: object, capsys: pytest.CaptureFixture[str]) -> None:

@@ -74,11 +74,13 @@ def test_a_bvh_folder_with_labels_from_the_file_names_trains_and_predicts(
                  "--labels", str(labels), "--out", str(out), "--quiet"]) == 0  # fmt: skip
     assert len(set(pd.read_csv(out).trial)) == 4
     capsys.readouterr()
-    # without --labels, the model's label the trials run as is said, not left silent
-    assert main(["predict", "--model", str(model), "--data", str(one), "--joint", "Hand_R",
+    # without --labels, the model's label the trials run as is said, not left silent;
+    # without --joint, the model's joint is forecast (and said)
+    assert main(["predict", "--model", str(model), "--data", str(one),
                  "--out", str(out)]) == 0  # fmt: skip
     err = capsys.readouterr().err
     assert "gives no labels" in err and "1 'run'" in err, err
+    assert "forecasting Hand_R, the model's joint" in err, err
 
 
 def test_a_bvh_file_without_joint_names_the_joints(
@@ -247,3 +249,40 @@ def test_a_bad_csv_cell_is_named_by_file_line_and_column(
     argv = ["train", "--data", str(tmp_path / "e.csv"), "--fps", "20"]
     assert main([*argv, "--out", str(tmp_path / "m.npz")]) == 2
     one_line_error(capsys, "e.csv", needle)
+
+
+def test_predict_names_forecasts_by_the_files_own_frame_numbers(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A CSV whose frames count from 100, with its first frame impossible (trimmed): the
+    forecasts' `frame` column gives the file's numbers, not a count from the first frame
+    kept (which would shift every forecast by 101 frames without a word)."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    train = csv_file(tmp_path / "train.csv")
+    df = pd.read_csv(train)
+    df["frame"] += 100
+    first = df.groupby("trial").head(1).index
+    df.loc[first, ["x", "y", "z"]] = 0.0  # a joint at the origin: trimmed on reading
+    shifted = tmp_path / "shifted.csv"
+    df.to_csv(shifted, index=False)
+    model = tmp_path / "m.npz"
+    assert main(["train", "--data", str(train), "--fps", "30", "--method", "kalman-cv",
+                 "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    out = tmp_path / "f.csv"
+    capsys.readouterr()
+    assert main(["predict", "--model", str(model), "--data", str(shifted), "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert "the first 1 frames trimmed" in capsys.readouterr().err
+    f = pd.read_csv(out)
+    for trial, g in df.groupby("trial"):
+        made = f[f.trial == str(trial)].frame
+        assert made.max() == g.frame.max()  # the last forecast is made at the last frame
+        assert made.min() > g.frame.min() + 1  # after the trimmed frame 100 and the history
+        assert set(made) <= set(g.frame)
+    from nnrls.data import read_csv
+
+    with pytest.warns(Warning, match="trimmed"):
+        ts = read_csv(shifted, fps=30.0)
+    assert [t.first_frame for t in ts] == [101] * len(ts)
+    back = ts.to_pandas()
+    assert back.groupby("trial").frame.min().eq(101).all()

@@ -112,8 +112,9 @@ def csv_with_t(path: Path, fps: float = 20.0, rows_per_trial: int | None = None)
         (lambda p: csv_with_t(p, rows_per_trial=1), None, ValueError, "too few to tell"),
         (lambda p: csv_with_t(p), 0.0, ValueError, "fps must be in"),
         (lambda p: csv_with_t(p), "30", TypeError, "fps must be a real number"),
+        (lambda p: csv_with_t(p, fps=0.02), None, ValueError, "if it holds milliseconds"),
     ],
-    ids=["fps-contradicts-t", "one-t-per-trial", "fps-zero", "fps-text"],
+    ids=["fps-contradicts-t", "one-t-per-trial", "fps-zero", "fps-text", "t-in-ms"],
 )
 def test_a_frame_rate_is_never_assumed_or_ignored(
     tmp_path: Path, make: object, fps: object, err: type, text: str
@@ -276,13 +277,17 @@ def test_folds_are_honoured_with_quick_and_a_missing_labels_file_is_named(
 def test_an_output_file_that_exists_is_replaced_with_a_note(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from nnrls.cli_user import check_output
+    from nnrls.cli_user import check_output, note_replacing
 
     old = tmp_path / "model.npz"
     old.write_text("x")
-    check_output(str(old), "--out")
-    assert "exists and will be replaced" in capsys.readouterr().err
-    check_output(str(tmp_path / "new.npz"), "--out")
+    # a refused command says only why (no note that the file "will be replaced" first)
+    assert main(["train", "--data", str(tmp_path / "none.csv"), "--out", str(old)]) == 2
+    one_line(capsys, "none.csv")
+    assert old.read_text() == "x"
+    note_replacing(check_output(str(old), "--out"), "--out")
+    assert "exists and is replaced" in capsys.readouterr().err
+    note_replacing(check_output(str(tmp_path / "new.npz"), "--out"), "--out")
     assert capsys.readouterr().err == ""
 
 
@@ -301,7 +306,9 @@ def test_millimetre_data_is_refused_in_one_line_unless_the_unit_is_given(
     base = ["train", "--data", str(mm), "--fps", "20", "--method", "kalman-cv", "--quick",
             "--quiet", "--out", str(tmp_path / "m.npz")]  # fmt: skip
     assert main(base) == 2
-    one_line(capsys, "--unit 0.001")
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err  # not a warning a trial before the refusal
+    assert "6 of 6 trials" in err and "--unit 0.001" in err, err
     assert not (tmp_path / "m.npz").exists()
     assert main([*base, "--unit", "0.001"]) == 0
 

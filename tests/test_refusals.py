@@ -494,3 +494,17 @@ def test_csv_errors_name_the_file_line_and_column(tmp_path: Path, row: str, matc
     )
     with pytest.raises(ValueError, match=match):
         read_csv(path, fps=30.0)
+
+
+def test_a_forecast_beyond_any_position_is_refused_not_returned_as_valid() -> None:
+    """With lam2=0 (a constant gain) and a gain too large for the features, the adapted
+    forecasts grew to 1e69 m and more, each marked valid: now the forecast that passes
+    1e30 m raises FilterDivergenceError, naming the settings to check."""
+    from nnrls.filters.errors import FilterDivergenceError
+    from nnrls.predictors import SemiAdaptivePredictor
+    from tests.predictors.test_predictors import NET, TRAIN
+
+    with pytest.warns(UserWarning, match="lam2=0"):
+        pred = SemiAdaptivePredictor(NET, var_w=1e-4, lam2=0).fit(TRAIN)
+    with pytest.raises(FilterDivergenceError, match=r"reaches .* m \(beyond 1e\+30\).*lam2"):
+        pred.run_trial(TRAIN[0].positions, TRAIN[0].label)

@@ -165,3 +165,27 @@ def test_simlpe_checks_its_weights_covariance_and_skeleton() -> None:
     four = _bodies(np.random.default_rng(1), J=4)
     with pytest.raises(ValueError, match="joints"):
         SiMLPePredictor(w).fit(four)
+
+
+def test_a_kalman_fit_on_trials_without_valid_frames_is_refused_not_left_at_its_start() -> None:
+    """On all-NaN trials the fit kept its starting q = 1e-5, r = 1e-6 without a word
+    (one joint and whole body): nothing was fitted, and now it says so."""
+    from nnrls.data import Trajectory, TrajectorySet
+    from nnrls.predictors.body_kinematic import BodyZeroVelocity
+
+    J = ("a", "b")
+    empty = BodySet(
+        [BodyTrial(np.full((20, 2, 3), np.nan), 1, f"t{i}", J, fps=30.0) for i in range(3)], "e"
+    )
+    for pred in (BodyKalmanCV(), BodyConstantVelocity(), BodyZeroVelocity()):
+        before = copy.deepcopy(vars(pred))
+        with pytest.raises(ValueError, match=r"valid frames|no complete windows"):
+            pred.fit(empty)
+        assert_same_state(before, vars(pred))
+    nan = TrajectorySet(
+        [Trajectory(np.full((20, 3), np.nan), 1, f"t{i}", fps=30.0) for i in range(3)], "e"
+    )
+    kf = KalmanPredictor("cv")
+    with pytest.raises(ValueError, match="3 or more valid frames"):
+        kf.fit(nan)
+    assert (kf.q, kf.r) == (1e-5, 1e-6)

@@ -94,9 +94,13 @@ def check_call(obj: Any, call: Callable[[], Any]) -> Any:
 
 
 def finite_forecast(pred: Predictor) -> None:
+    """A forecast is finite, or refused loudly (FilterDivergenceError, beyond 1e30 m)
+    with the state unchanged."""
     if pred.ready:
-        mean, cov = pred.forecast()
-        assert np.isfinite(mean).all() and np.isfinite(cov).all()
+        out = check_call(pred, pred.forecast)
+        if out is not None:
+            mean, cov = out
+            assert np.isfinite(mean).all() and np.isfinite(cov).all()
 
 
 @pytest.mark.parametrize("name", sorted(PREDICTORS))

@@ -144,6 +144,12 @@ def _regular(t: FloatArray, frames: FloatArray, trial: str, resample: bool) -> t
         i = int(np.flatnonzero(dt <= 0)[0]) + 1
         raise ValueError(f"trial {trial!r}: t must increase (frame {i}: {t[i]} after {t[i - 1]})")
     step = float(np.median(dt))
+    if step > 1.0:  # a second a frame: a t column in milliseconds (or frame numbers)
+        raise ValueError(
+            f"trial {trial!r}: its t column steps {step:.4g} s a frame ({1 / step:.3g} fps); "
+            "t is in seconds: if it holds milliseconds, divide it by 1000 (or drop the t "
+            "column and give the rate, fps=..., --fps)"
+        )
     irregular = bool(np.max(np.abs(dt - step)) > 0.01 * step)
     if irregular and not resample:
         raise ValueError(
@@ -293,12 +299,18 @@ def from_pandas(
                 P = np.column_stack([np.interp(grid, t[known], P[known, i]) for i in range(3)])
         if rate is None:  # pragma: no cover - fps is checked above
             raise ValueError("no frame rate")
+        start = int(frame[0])  # the file's number of the first frame kept
+        if has_t and irregular:
+            start += int(np.flatnonzero(known)[0])
         if clean:
-            P, _ = clean_positions(P, rate, tid)
+            P, report = clean_positions(P, rate, tid)
+            start += report.trimmed_start
         if len(P) == 0:
             continue
         lab = to_int[labels[0]]
-        meta = {"group": str(g["group"].iloc[0])} if "group" in g.columns else {}
+        meta: dict[str, Any] = {"first_frame": start}
+        if "group" in g.columns:
+            meta["group"] = str(g["group"].iloc[0])
         out.append(Trajectory(P, lab, tid, fps=rate, label_name=names.get(lab, ""), source=name,
                               meta=meta))  # fmt: skip
     return TrajectorySet(out, name)
@@ -366,11 +378,14 @@ def read_asf_amc(
         raise ValueError(f"{amc}: no frames (no frame numbers)")
     joints = forward_kinematics(sk, frames)
     tid = trial_id or Path(amc).stem
+    start = 0
     if clean:
-        joints, _ = clean_positions(joints, fps, tid)
+        joints, report = clean_positions(joints, fps, tid)
+        start = report.trimmed_start
     return Trajectory(
-        joints[:, j], label, tid, fps=fps, label_name=label_name, joint=joint, source=str(amc)
-    )
+        joints[:, j], label, tid, fps=fps, label_name=label_name, joint=joint, source=str(amc),
+        meta={"first_frame": start},
+    )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- BVH
@@ -449,10 +464,11 @@ def read_bvh(
     if joint not in names:
         raise ValueError(f"{path}: no joint {joint!r}; the joints are {names}")
     tid = trial_id or Path(path).stem
-    joints = P
+    joints, start = P, 0
     if clean:
-        joints, _ = clean_positions(P, fps, tid)
+        joints, report = clean_positions(P, fps, tid)
+        start = report.trimmed_start
     return Trajectory(
         joints[:, names.index(joint)], label, tid, fps=fps, label_name=label_name,
-        joint=joint, source=str(path),
+        joint=joint, source=str(path), meta={"first_frame": start},
     )  # fmt: skip

@@ -203,11 +203,13 @@ def read_recordings(
                           default_fps=default_fps, clean=not scaled)  # fmt: skip
             for tr in ts:
                 tid = tr.trial_id if len(files) == 1 else f"{f.stem}/{tr.trial_id}"
-                pos = tr.positions * (unit or 1.0)
+                pos, meta = tr.positions * (unit or 1.0), dict(tr.meta)
                 if scaled and tr.fps:
-                    pos, _ = clean_positions(pos, tr.fps, tid)
+                    pos, report = clean_positions(pos, tr.fps, tid)
+                    meta["first_frame"] = tr.first_frame + report.trimmed_start
                 if len(pos):
-                    out.append(dataclasses.replace(tr, positions=pos, trial_id=tid, source=str(f)))
+                    out.append(dataclasses.replace(tr, positions=pos, trial_id=tid, source=str(f),
+                                                   meta=meta))  # fmt: skip
             continue
         lab = to_int[named[f]] if f in named else 1
         name = names.get(lab, "")
@@ -279,6 +281,7 @@ def split_segments(ts: TrajectorySet, seconds: float, *, need: int) -> Trajector
             piece = tr.positions[s : s + n]
             if len(piece) < need:
                 continue
+            at = {**meta, "first_frame": tr.first_frame + s}
             out.append(dataclasses.replace(tr, positions=piece, trial_id=f"{tr.trial_id}#{i + 1}",
-                                           timestamps=None, meta=dict(meta)))  # fmt: skip
+                                           timestamps=None, meta=at))  # fmt: skip
     return TrajectorySet(out, ts.name)

@@ -121,6 +121,13 @@ class Trajectory:
         return int(self.positions.shape[0])
 
     @property
+    def first_frame(self) -> int:
+        """The number of the first frame in the file it was read from (``meta["first_frame"]``:
+        a CSV's frame number, else the 0-based index in the file, after leading frames that
+        cleaning trimmed); 0 when unknown."""
+        return int(self.meta.get("first_frame", 0))
+
+    @property
     def times(self) -> FloatArray:
         """Seconds since the first frame (timestamps, or frame index / fps)."""
         if self.timestamps is not None:
@@ -221,7 +228,7 @@ class TrajectorySet(Sequence[Trajectory]):
             pd.DataFrame(
                 {
                     "trial": [tr.trial_id] * len(tr),
-                    "frame": np.arange(len(tr)),
+                    "frame": tr.first_frame + np.arange(len(tr)),
                     "t": tr.times,
                     "x": tr.positions[:, 0],
                     "y": tr.positions[:, 1],

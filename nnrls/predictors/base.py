@@ -37,6 +37,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .._validation import (
+    MAX_MAGNITUDE,
     FloatArray,
     as_finite_array,
     as_positions,
@@ -305,6 +306,13 @@ class Predictor(ABC):
         if not np.isfinite(mean.sum() + cov.sum()):
             raise FilterDivergenceError(
                 f"{self.name}: the forecast at k = {self.k} is not finite; refusing to return it"
+            )
+        far = max(float(np.abs(mean).max()), float(np.sqrt(np.abs(np.diag(cov)).max())))
+        if far > MAX_MAGNITUDE:  # no position is that far: a diverged filter
+            raise FilterDivergenceError(
+                f"{self.name}: the forecast at k = {self.k} reaches {far:.3g} m (beyond "
+                f"{MAX_MAGNITUDE:g}); refusing to return it (a diverged adaptation: check "
+                "its settings, e.g. lam2 and F0)"
             )
         return mean, cov
 

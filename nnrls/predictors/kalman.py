@@ -154,14 +154,18 @@ class KalmanPredictor(Predictor):
         """
         trials, used = [], 0
         for tr in train:
-            if len(tr) < 3:
+            P = np.asarray(tr.positions)
+            if np.isfinite(P).all(axis=1).sum() < 3:  # no innovation to score q and r on
                 continue
-            trials.append(np.asarray(tr.positions))
+            trials.append(P)
             used += len(tr)
             if used >= max_frames:
                 break
         if not trials:
-            raise ValueError("fit needs at least one training trajectory of 3 or more frames")
+            raise ValueError(
+                "fit needs at least one training trajectory with 3 or more valid frames "
+                "(frames that are not NaN)"
+            )
 
         def nll(params: FloatArray) -> float:
             q, r = np.exp(params)

@@ -109,6 +109,10 @@ def resolve_label(pred: Any, label: Any) -> int:
         by_name = {v: k for k, v in table.items() if v}
         if label in by_name:
             return by_name[label]
+        text = label.strip()
+        number = int(text) if text.lstrip("+-").isdigit() else None
+        if number is not None and number in table and not table[number]:
+            return number  # "1" (as text, say from a config file) of a table without names
     elif int(label) in table:
         return int(label)
     warned = pred.__dict__.setdefault("_unseen_labels", set())
@@ -116,9 +120,13 @@ def resolve_label(pred: Any, label: Any) -> int:
     if label not in warned:
         warned.add(label)
         known = ", ".join(_show(table, k) for k in table)
+        digits = isinstance(label, str) and label.strip().lstrip("+-").isdigit()
+        hint = (
+            f" (the number {int(label)}, not the text, names label {int(label)})" if digits else ""
+        )
         warnings.warn(
             f"label {label!r} is not in the model's label table ({known}): it runs as the "
-            f"fallback label {_show(table, fallback)}",
+            f"fallback label {_show(table, fallback)}{hint}",
             UnseenLabelWarning,
             stacklevel=3,
         )

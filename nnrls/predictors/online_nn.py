@@ -248,6 +248,7 @@ class OnlineGradientPredictor(_OnlineNetwork):
         "reset": ("trial", "keep"),
         "optimizer": ("sgd", "adam"),
     }
+    _positive = ("_step",)  # fitted step sizes a model file must hold as made (> 0, finite)
 
     def __init__(
         self,

@@ -319,6 +319,16 @@ def _remake(obj: Any, p: Path) -> None:
             fresh = cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{p}: an option of its {cls.__name__} is not valid: {exc}") from exc
+    for name in getattr(cls, "_positive", ()):  # fitted from data: finite and above 0
+        v: Any = getattr(obj, name, None)
+        if v is None:
+            continue
+        try:
+            arr = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            arr = np.array([np.nan])
+        if isinstance(v, bool) or arr.size == 0 or not (np.isfinite(arr) & (arr > 0)).all():
+            raise ValueError(f"{p}: {cls.__name__}.{name} is {v!r} (an edited file)")
     for name in getattr(cls, "_derived", ()):  # what follows from the options, as made
         a: Any = getattr(obj, name, None)
         b: Any = getattr(fresh, name, None)

@@ -279,11 +279,34 @@ class _SiMLPeBase(BodyPredictor):
         J = self.weights.n_joints
         if len(shape) == 3 and shape[1] != J:
             raise ValueError(f"positions must have {J} joints (the network's), got {shape[1]}")
-        self._given = dict(features or {})
+        self._given = self._check_features(features) if features is not None else {}
         try:
             return super().run_trial(positions, label)
         finally:
             self._given = {}
+
+    def _check_features(self, features: dict[Any, Any]) -> dict[int, Any]:
+        """`features` as :meth:`precompute` makes them, or a ValueError/TypeError naming
+        the first entry that is not (its frame, and the shape expected)."""
+        N, J = self.n_past, self.weights.n_joints
+        phi0, last0 = self.weights.features(np.zeros((1, N, J, 3)))
+        out = {}
+        for k, v in features.items():
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+                raise TypeError(f"features: the keys must be frame numbers, got {k!r}")
+            if not isinstance(v, tuple) or len(v) != 3:
+                raise TypeError(f"features[{k}] must be a tuple (phi, last, ok) of precompute()")
+            for name, a, want in (("phi", v[0], phi0[0].shape), ("last", v[1], last0[0].shape),
+                                  ("ok", v[2], (J,))):  # fmt: skip
+                if np.shape(a) != want:
+                    raise ValueError(
+                        f"features[{k}]: {name} must have shape {want} (precompute()'s), got "
+                        f"{np.shape(a)}"
+                    )
+            check_magnitude(f"features[{k}]", np.asarray(v[0], dtype=float))
+            check_magnitude(f"features[{k}]", np.asarray(v[1], dtype=float))
+            out[int(k)] = v
+        return out
 
     def precompute(self, positions: Any) -> dict[int, tuple[FloatArray, FloatArray, np.ndarray]]:
         """The features of every frame of a trial without missing frames, in one batched

@@ -111,3 +111,19 @@ def test_a_label_table_is_validated() -> None:
     with pytest.raises(ValueError, match="fallback"):
         pred.set_labels({1: "a"}, fallback=3)
     assert pred.labels is None
+
+
+def test_a_number_given_as_text_runs_as_that_number_where_the_table_has_no_names() -> None:
+    """The Stone Soup plugin's ``label="1"`` (text from a config file) ran as the fallback
+    label 2 of an unnamed table, with a warning that "'1' is not in the table (1, 2)"."""
+    from nnrls.predictors import KalmanPredictor
+
+    unnamed = KalmanPredictor("cv", q=1e-4, r=1e-4).set_labels({1: "", 2: ""}, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        unnamed.start(" 1")
+    assert unnamed._label == 1
+    named = KalmanPredictor("cv", q=1e-4, r=1e-4).set_labels({1: "a", 2: "b"}, 2)
+    with pytest.warns(UnseenLabelWarning, match="the number 1, not the text"):
+        named.start("1")  # a name table: "1" is no name of it, and is said to be text
+    assert named._label == 2

@@ -473,3 +473,21 @@ def test_an_unfitted_predictor_is_not_saved(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"cannot forecast yet .fit it first"):
         StaticNetworkPredictor(NET).save(tmp_path / "u.npz")
     assert not (tmp_path / "u.npz").exists()
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -1.0, 0.0, "x", True])
+def test_an_edited_fitted_step_size_is_refused(tmp_path: Path, value: Any) -> None:
+    """OnlineGradient's step size is fitted from the data (not an option): a file edited
+    to NaN, inf, -1 or 0 loaded and adapted nothing, or diverged."""
+    from tests.predictor_zoo import ZOO
+
+    path = Path(ZOO["sgd"][1]().save(tmp_path / "sgd.npz"))
+    assert vars(load_predictor(path))["_step"] > 0  # the file as saved loads
+
+    def change(state: Any) -> Any:
+        state["dict"]["_step"] = value
+        return state
+
+    rewrite(path, change)
+    with pytest.raises(ValueError, match=r"_step is .* \(an edited file\)|_step"):
+        load_predictor(path)

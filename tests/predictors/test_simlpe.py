@@ -222,3 +222,13 @@ def test_precomputed_features_give_the_same_forecasts(rng: np.random.Generator) 
     gap = P.copy()
     gap[5, 0] = np.nan
     assert SiMLPePredictor(w).precompute(gap) == {}
+    # features of the wrong shape are named as features (not "phi must have shape")
+    good = SiMLPePredictor(w).precompute(P)
+    k = min(good)
+    phi, last, ok = good[k]
+    for bad, text in (({k: (phi[:1], last, ok)}, rf"features\[{k}\]: phi must have shape"),
+                      ({k: (phi, last[:1], ok)}, rf"features\[{k}\]: last must have shape"),
+                      ({k: (phi, last)}, rf"features\[{k}\] must be a tuple"),
+                      ({"4": good[k]}, "the keys must be frame numbers")):  # fmt: skip
+        with pytest.raises((TypeError, ValueError), match=text):
+            pred.run_trial(P, features=bad)
