@@ -117,7 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
             "--data-dir", default=None, metavar="DIR", help="folder with the data (NNRLS_DATA)"
         )
 
-    def user_data(p: argparse.ArgumentParser, required: bool = False) -> None:
+    def user_data(
+        p: argparse.ArgumentParser, required: bool = False, segments: bool = True
+    ) -> None:
         p.add_argument(
             "--data",
             required=required,
@@ -151,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
             default=None,
             help="metres per unit of the file's positions (default: 1 for CSV, 0.01 for BVH)",
         )
+        if not segments:  # predict runs whole recordings
+            p.set_defaults(segment=None)
+            return
         p.add_argument(
             "--segment",
             type=positive_float,
@@ -279,11 +284,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     pr = add("predict", "run a fitted predictor frame by frame over your trials")
     pr.add_argument("--model", required=True, help="a file written by `nnrls train --out`")
-    user_data(pr, required=True)
+    user_data(pr, required=True, segments=False)
     pr.add_argument(
-        "--out", required=True, metavar="CSV", help="forecasts: trial, frame, horizon, lead_ms, "
-        "x, y, z, cov_xx, cov_xy, cov_xz, cov_yy, cov_yz, cov_zz; `frame` is the frame k the "
-        "forecast is made at (the file's frame number), for frame k + horizon (lead_ms: "
+        "--out", required=True, metavar="CSV", help="forecasts: trial, frame, t, horizon, "
+        "lead_ms, x, y, z, cov_xx, cov_xy, cov_xz, cov_yy, cov_yz, cov_zz; `frame` is the "
+        "frame k the forecast is made at (the file's frame number; t: its time in seconds, "
+        "the file's t column where it has one), for frame k + horizon (lead_ms: "
         "horizon in milliseconds); "
         "trials run in the file's order (a model with reset=keep or 'label' parts, as "
         "mix-cv's weights and calibration, carries their state from one trial to the next; "
@@ -326,6 +332,13 @@ def _check_combinations(args: argparse.Namespace) -> None:
         raise UsageError(f"--seeds repeats a seed ({args.seeds}): each seed runs once")
 
 
+def _divergence() -> type[Exception]:
+    """FilterDivergenceError, imported only when an exception is matched against it."""
+    from .filters.errors import FilterDivergenceError
+
+    return FilterDivergenceError
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``nnrls`` with `argv` (default: the process's arguments); returns the exit code."""
     parser = build_parser()
@@ -352,6 +365,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
+    except _divergence() as exc:  # a run that cannot go on: one line, not a traceback
+        print(f"nnrls: error: {exc}", file=sys.stderr)
+        return 1
     finally:
         warnings.showwarning = shown
     return code

@@ -96,7 +96,7 @@ def read_user_data(
         except (OSError, ValueError) as exc:
             raise UsageError(str(exc)) from exc
     if getattr(args, "unit", None) is None:  # positions no room holds, unless the unit is given
-        from .data.glitches import unit_hint
+        from .data.glitches import UnitHintWarning, unit_hint
 
         far = [t for t in rec.trajectories if unit_hint(t.positions)]
         if far:  # one line, not a warning a trial before it
@@ -104,6 +104,13 @@ def read_user_data(
             raise UsageError(
                 f"{args.data}: {len(far)} of {_plural(n, 'trial')} (the first {far[0].trial_id}"
                 f"): {unit_hint(far[0].positions)}; or give --unit 1 to read them as metres"
+            )
+        hinted = [w for w in said if issubclass(w.category, UnitHintWarning)]
+        if hinted:  # reached beyond 50 m before the impossible frames were trimmed
+            raise UsageError(
+                f"{args.data}: {_plural(len(hinted), 'trial')} lost frames as impossible, "
+                f"reaching beyond 50 m ({hinted[0].message}); or give --unit 1 to read "
+                "them as metres"
             )
     for w in said:
         warnings.showwarning(w.message, w.category, w.filename, w.lineno)
@@ -235,15 +242,20 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
     path = pred.save(out, meta=meta)
     from .data.windows import lead_ms
 
-    ms = ", ".join(f"{v:g}" for v in lead_ms(pred.leads, pred.fitted_fps))
+    at = (f" = {', '.join(f'{v:g}' for v in lead_ms(pred.leads, pred.fitted_fps))} ms"
+          if pred.fitted_fps else " (trials at several rates: no one time in ms)")  # fmt: skip
     print(
         f"wrote {path}: {args.method} (N = {pred.n_past}, lead times {list(pred.leads)} "
-        f"frames = {ms} ms)"
+        f"frames{at})"
     )
+    if any(ts.label_names.values()):
+        print("labels: " + ", ".join(f"{k} {v!r}" for k, v in sorted(ts.label_names.items())))
     if sel is not None:
+        grouped = any("group" in t.meta for t in ts)
+        unit = "group (the group column, or a segment's recording)" if grouped else "trial"
         print(
             f"selected: network {sel.candidate}, adaptation {sel.adaptation.label} "
-            "(folds of whole groups: the data's group column, else trials)"
+            f"(folds of whole groups: by {unit})"
         )
     kept = sorted({f"{type(o).__name__} ({o.reset})" for o in model_parts(pred)
                    if getattr(o, "reset", None) in ("keep", "label")})  # fmt: skip
@@ -275,8 +287,10 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def _rates(rates: list[float]) -> str:
-    """Frame rates as a user reads them: ``30`` or ``29.97 and 120`` (no float noise)."""
-    return " and ".join(f"{r:.6g}" for r in rates)
+    """Frame rates as a user reads them: ``30`` or ``29.97 and 120`` (no float noise, each
+    rate once)."""
+    shown = list(dict.fromkeys(f"{r:.6g}" for r in rates))
+    return " and ".join(shown)
 
 
 def _warn(text: str) -> None:
@@ -291,10 +305,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from .predictors import load_predictor
     from .predictors.persist import read_header
 
-    if args.segment is not None:
-        raise UsageError("--segment is for train and evaluate; predict runs whole recordings")
     out = check_output(args.out, "--out")
     save = check_output(args.save_model, "--save-model") if args.save_model else None
+    if save is not None and _same_file(save, out):
+        raise UsageError(f"--save-model {save} is the --out file: give another file name")
     inputs = {"--data": Path(args.data), "--model": Path(args.model)}
     for option, path in (("--out", out), ("--save-model", save)):
         same = [k for k, v in inputs.items() if path is not None and _same_file(path, v)]
@@ -329,15 +343,26 @@ def cmd_predict(args: argparse.Namespace) -> int:
     rates = sorted({float(t.fps) for t in ts if t.fps})
     off = [r for r in rates if trained and not any(same_rate(r, f) for f in trained)]
     if off:
+        some = "" if len(rates) == len(off) else "trials of "
         _warn(
-            f"{args.data} is at {_rates(off)} fps, the model was trained at {_rates(trained)} "
+            f"{some}{args.data} {'are' if some else 'is'} at {_rates(off)} fps, the model was "
+            f"trained at {_rates(trained)} "
             "fps: its forecasts assume the training rate (resample the recordings, or train "
             "a model at their rate)"
         )
     if table is None and any(t.label_name for t in ts):
         _warn(
-            "the model has no label table (an old file): the label names were numbered in "
+            "the model has no label table (it was saved without one, set_labels, or by an "
+            "older nnrls): the label names were numbered in "
             "sorted order, which need not be the numbers it was trained with"
+        )
+    numbered = any(t.meta.get("label_given") == "number" for t in ts)
+    if table is not None and any(table.values()) and numbered:
+        known = ", ".join(f"{k} {v!r}" for k, v in table.items())
+        used = ", ".join(str(v) for v in sorted({int(t.label) for t in ts}))
+        _warn(
+            f"{args.data} labels its trials by number ({used}), the model by name ({known}): "
+            "the numbers are taken as the model's (give the names to match them by name)"
         )
     unlabeled = args.labels is None and all(Path(f).suffix.lower() != ".csv" for f in rec.files)
     if table is not None and len(table) >= 2 and unlabeled:
@@ -351,15 +376,32 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
     rows = []
     iu = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+    from .filters.errors import FilterDivergenceError
+
+    resampled = [t.trial_id for t in ts if t.meta.get("resampled")]
+    if resampled:
+        _warn(
+            f"{_plural(len(resampled), 'trial')} resampled to one rate ({resampled[0]}, ...): "
+            "their `frame` numbers the resampled frames from the first one; `t` gives each "
+            "forecast's time on the file's clock (join on it)"
+        )
     for tr in ts:
         ms = lead_ms(pred.leads, tr.fps)
-        named = table is not None and tr.label_name and any(table.values())
+        t0, rate = tr.start_time, tr.fps or 1.0
+        named = table is not None and tr.label_name and tr.meta.get("label_given") != "number"
         pred.start(tr.label_name if named else tr.label)
         for k, p in enumerate(tr.positions):
-            pred.observe(p)
-            if not pred.ready:
-                continue
-            mean, cov = pred.forecast()
+            try:
+                pred.observe(p)
+                if not pred.ready:
+                    continue
+                mean, cov = pred.forecast()
+            except FilterDivergenceError as exc:
+                raise UsageError(
+                    f"the model diverged on trial {tr.trial_id} at frame {tr.first_frame + k} "
+                    f"of {args.data}, nothing was written: {exc} (check the data's unit, "
+                    "--unit, or refit the model with its default settings)"
+                ) from exc
             for b, h in enumerate(pred.leads):
                 sl = slice(3 * b, 3 * b + 3)
                 C = cov[sl, sl]
@@ -367,13 +409,14 @@ def cmd_predict(args: argparse.Namespace) -> int:
                     [
                         tr.trial_id,
                         tr.first_frame + k,
+                        t0 + k / rate,
                         h,
                         ms[b],
                         *mean[sl],
                         *(C[i, j] for i, j in iu),
                     ]
                 )
-    cols = ["trial", "frame", "horizon", "lead_ms", "x", "y", "z",
+    cols = ["trial", "frame", "t", "horizon", "lead_ms", "x", "y", "z",
             "cov_xx", "cov_xy", "cov_xz", "cov_yy", "cov_yz", "cov_zz"]  # fmt: skip
     df = pd.DataFrame(rows, columns=cols)
     if df.empty:

@@ -107,7 +107,7 @@ def format_demo(res: DemoResult) -> str:
     rows = zip(res.rmse_cm, res.coverage95, res.calibrated95, strict=True)
     for h, (r, c, cc) in enumerate(rows, start=1):
         lines.append(
-            f"  horizon {h}: RMSE {r:6.3f} cm   inside: {100 * c:5.1f} % as it is, "
+            f"  horizon {h}: RMSE {r:6.3f} cm per axis   inside: {100 * c:5.1f} % as it is, "
             f"{100 * cc:5.1f} % calibrated"
         )
     return "\n".join(lines)

@@ -91,7 +91,11 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
 
     predictor: Predictor = Property(doc="a fitted nnrls predictor (each track runs a copy)")
     fps: float = Property(doc="the frame rate (Hz) the nnrls predictor was fitted at")
-    label: Any = Property(default=1, doc="the action label of the tracked motion")
+    label: Any = Property(
+        default=None,
+        doc="the action label of the tracked motion (default: the predictor's fallback "
+        "label, said in a warning when its table holds several)",
+    )
     startup_variance: float = Property(
         default=1e-3, doc="variance (m^2 per axis) added while a track is too short to forecast"
     )
@@ -116,6 +120,26 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
                 stacklevel=2,
             )
         check_range("startup_variance", self.startup_variance, 0.0, MAX_MAGNITUDE)
+        table = self.predictor.labels
+        if self.label is None:
+            fallback = self.predictor.fallback_label
+            self.label = fallback if fallback is not None else (min(table) if table else 1)
+            if table is not None and len(table) > 1:
+                known = ", ".join(f"{k} {v!r}" if v else str(k) for k, v in table.items())
+                warnings.warn(
+                    f"no label given: the tracks run as the predictor's fallback label "
+                    f"{self.label} of {known} (give label=...)",
+                    UserWarning,
+                    stacklevel=2,
+                )
+        if 1 not in self.predictor.leads:
+            warnings.warn(
+                f"the predictor forecasts {list(self.predictor.leads)} frames ahead, not 1: a "
+                "tracker at the data's rate asks 1 frame ahead (fit it with that lead time "
+                f"too, e.g. --lead-ms {1000 / float(self.fps):.3g} 100 250 500)",
+                UserWarning,
+                stacklevel=2,
+            )
         # one copy started with the label: a bad label fails here, an unseen one warns
         # here once (the tracks' copies inherit that it was warned of)
         self._template = copy.deepcopy(self.predictor)
@@ -196,6 +220,11 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
             else self._frames(state.timestamp, timestamp)
         )
         leads = tuple(self.predictor.leads)
+        if h < 0:
+            raise ValueError(
+                f"timestamp {timestamp} is before the track's last state ({state.timestamp}): "
+                "a prediction is for the track's time or later"
+            )
         if h != 0 and h not in leads:
             raise ValueError(
                 f"NNRLSPredictor forecasts 0 or {', '.join(map(str, leads))} frames ahead at "

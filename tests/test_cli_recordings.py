@@ -43,6 +43,13 @@ def one_line_error(capsys: pytest.CaptureFixture[str], *needles: str) -> str:
     return err
 
 
+def predict_err(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
+    """``nnrls predict ARGV`` (exit 0 asserted); its stderr."""
+    capsys.readouterr()
+    assert main(["predict", *argv]) == 0
+    return capsys.readouterr().err
+
+
 def csv_file(path: Path, trials: int = 3) -> Path:
     df = generate_ti(trials_per_class=trials, seed=3).to_pandas()
     df.drop(columns=["label_name", "t"]).to_csv(path, index=False)
@@ -269,10 +276,9 @@ def test_predict_names_forecasts_by_the_files_own_frame_numbers(
     assert main(["train", "--data", str(train), "--fps", "30", "--method", "kalman-cv",
                  "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
     out = tmp_path / "f.csv"
-    capsys.readouterr()
-    assert main(["predict", "--model", str(model), "--data", str(shifted), "--quiet",
-                 "--out", str(out)]) == 0  # fmt: skip
-    assert "the first 1 frames trimmed" in capsys.readouterr().err
+    err = predict_err(capsys, "--model", str(model), "--data", str(shifted), "--quiet",
+                      "--out", str(out))  # fmt: skip
+    assert "the first 1 frames trimmed" in err
     f = pd.read_csv(out)
     for trial, g in df.groupby("trial"):
         made = f[f.trial == str(trial)].frame
@@ -286,3 +292,76 @@ def test_predict_names_forecasts_by_the_files_own_frame_numbers(
     assert [t.first_frame for t in ts] == [101] * len(ts)
     back = ts.to_pandas()
     assert back.groupby("trial").frame.min().eq(101).all()
+
+
+def test_new_user_trial_findings_on_ids_labels_units_and_outputs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The new-user trial on 6cb872f: trial ids that look like numbers were changed ("001"
+    read as 1, "1" and "01" merged); integer labels given to a named model ran by number
+    without a word; --save-model onto --out replaced the forecasts; centimetre data whose
+    far frames were trimmed was fitted on the few frames left; train did not say the
+    label table it numbered."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    df = pd.read_csv(csv_file(tmp_path / "a.csv"))
+    df["label"] = df["label"].map({1: "walk", 2: "run"})
+    df["trial"] = df["trial"].map({t: f"{i:03d}" for i, t in enumerate(sorted(set(df.trial)))})
+    named = tmp_path / "named.csv"
+    df.to_csv(named, index=False)
+    model = tmp_path / "m.npz"
+    capsys.readouterr()
+    assert main(["train", "--data", str(named), "--fps", "30", "--method", "kalman-cv",
+                 "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    assert "labels: 1 'run', 2 'walk'" in capsys.readouterr().out
+    out = tmp_path / "f.csv"
+    assert main(["predict", "--model", str(model), "--data", str(named), "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert set(pd.read_csv(out, dtype={"trial": str}).trial) == set(df.trial)  # "000", ...
+    two = df[df.trial.isin(["000", "001"])].copy()
+    two.loc[two.trial == "001", "trial"] = "00"  # "000" and "00": two trials, not one
+    two.to_csv(tmp_path / "two.csv", index=False)
+    assert main(["predict", "--model", str(model), "--data", str(tmp_path / "two.csv"),
+                 "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    assert sorted(set(pd.read_csv(out, dtype={"trial": str}).trial)) == ["00", "000"]
+    numbered = tmp_path / "numbered.csv"
+    df.assign(label=df.label.map({"walk": 1, "run": 2})).to_csv(numbered, index=False)
+    capsys.readouterr()
+    assert main(["predict", "--model", str(model), "--data", str(numbered),
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert "labels its trials by number (1, 2), the model by name" in capsys.readouterr().err
+    assert main(["predict", "--model", str(model), "--data", str(named), "--out", str(out),
+                 "--save-model", str(out)]) == 2  # fmt: skip
+    one_line_error(capsys, "--save-model", "is the --out file")
+    cm = tmp_path / "cm.csv"
+    df.assign(x=df.x * 100, y=df.y * 100, z=df.z * 100).to_csv(cm, index=False)
+    if pd.read_csv(cm)[["x", "y", "z"]].abs().to_numpy().max() > 50:
+        assert main(["train", "--data", str(cm), "--fps", "30", "--method", "kalman-cv",
+                     "--quick", "--quiet", "--out", str(tmp_path / "cm.npz")]) == 2  # fmt: skip
+        one_line_error(capsys, "--unit 0.01")
+        assert not (tmp_path / "cm.npz").exists()
+
+
+def test_resampled_trials_give_each_forecasts_time_on_the_files_clock(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """With --resample the `frame` column numbered the resampled frames (5 frames off after
+    a 0.2 s gap), without a word: now a warning says so and `t` gives each forecast's time
+    on the file's clock."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    train = csv_file(tmp_path / "train.csv")
+    model = tmp_path / "m.npz"
+    assert main(["train", "--data", str(train), "--fps", "30", "--method", "const-velocity",
+                 "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    df = pd.read_csv(train)
+    one = df[df.trial == df.trial.iloc[0]].copy()
+    one["t"] = 5.0 + one.frame / 30.0 + np.where(one.frame >= 20, 0.2, 0.0)
+    gap = tmp_path / "gap.csv"
+    one.to_csv(gap, index=False)
+    out = tmp_path / "f.csv"
+    err = predict_err(capsys, "--model", str(model), "--data", str(gap), "--resample",
+                      "--out", str(out))  # fmt: skip
+    assert "resampled to one rate" in err
+    f = pd.read_csv(out)
+    early = f[f.frame < 15].drop_duplicates("frame")
+    np.testing.assert_allclose(early.t, 5.0 + early.frame / 30.0, atol=1e-9)
+    assert f.t.max() == pytest.approx(one.t.max(), abs=1 / 30)

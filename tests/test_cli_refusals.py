@@ -344,3 +344,23 @@ def test_a_csv_read_with_a_unit_is_cleaned_in_metres(tmp_path: Path) -> None:
     df.assign(x=df.x * 1000, y=df.y * 1000, z=df.z * 1000).to_csv(mm, index=False)
     metres = read_recordings(tmp_path / "mm.csv", fps=20.0, unit=0.001).trajectories
     assert metres.n_frames == len(df)
+
+
+def test_a_model_that_diverges_in_predict_is_one_line_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A model saved with lam2=0 (a constant gain, too large here) made predict end in a
+    FilterDivergenceError traceback (and before that, wrote forecasts of 1e69 m)."""
+    from nnrls.predictors import SemiAdaptivePredictor
+    from tests.predictors.test_predictors import NET, TRAIN
+
+    with pytest.warns(UserWarning, match="lam2=0"):
+        pred = SemiAdaptivePredictor(NET, var_w=1e-4, lam2=0).fit(TRAIN)
+    model = Path(pred.save(tmp_path / "lam0.npz"))
+    data = tmp_path / "d.csv"
+    TRAIN.to_pandas().drop(columns=["t"]).to_csv(data, index=False)
+    out = tmp_path / "f.csv"
+    assert main(["predict", "--model", str(model), "--data", str(data), "--fps", "20",
+                 "--out", str(out)]) == 2  # fmt: skip
+    one_line(capsys, "the model diverged on trial")
+    assert not out.exists()

@@ -189,3 +189,9 @@ def test_a_kalman_fit_on_trials_without_valid_frames_is_refused_not_left_at_its_
     with pytest.raises(ValueError, match="3 or more valid frames"):
         kf.fit(nan)
     assert (kf.q, kf.r) == (1e-5, 1e-6)
+    from nnrls.predictors import ConstantVelocityPredictor, ZeroVelocityPredictor
+
+    for one in (ConstantVelocityPredictor(), ZeroVelocityPredictor()):  # was "cannot reshape"
+        with pytest.raises(ValueError, match=r"train holds no complete window.*6 consecutive"):
+            one.fit(nan)
+        assert one.cov is None

@@ -153,8 +153,10 @@ def test_the_plugin_refuses_what_it_cannot_forecast() -> None:
     state = GaussianState(np.zeros((3, 1)), np.eye(3), timestamp=t0)
     with pytest.raises(TypeError, match="needs the track"):
         pred.predict(state, timestamp=t0)
-    with pytest.raises(ValueError, match="0 or 1, 2, 3 frames ahead"):
+    with pytest.raises(ValueError, match=r"0 or 1, 2, 3 frames ahead.*--lead-ms"):
         pred.predict(Track([state]), timestamp=t0 + datetime.timedelta(seconds=1))
+    with pytest.raises(ValueError, match="before the track's last state"):  # not "--lead-ms"
+        pred.predict(Track([state]), timestamp=t0 - datetime.timedelta(seconds=1))
     assert isinstance(state, State)
 
 
@@ -223,3 +225,26 @@ def test_the_plugin_forecasts_at_gapped_lead_times_and_refuses_bad_states() -> N
     untimed = Track([GaussianState(np.zeros((3, 1)), np.eye(3))])
     with pytest.raises(ValueError, match="no timestamps"):
         pred.predict(untimed, timestamp=t0)
+
+
+def test_the_plugin_says_the_label_and_lead_times_it_was_not_given() -> None:
+    """The new-user trial: without label= the tracks ran as label 1 ('run') without a
+    word; a --lead-ms 100 250 500 model, as the how-to suggested, stopped the documented
+    tracker at its first step (1 frame ahead is not among its lead times)."""
+    import warnings
+
+    from nnrls.data import generate_ti
+    from nnrls.predictors import KalmanPredictor as NNKalman
+
+    ss = plugin()
+    train = generate_ti(trials_per_class=2, seed=0)
+    kf = NNKalman("cv").fit(train).set_labels({1: "run", 2: "walk"}, 2)
+    with pytest.warns(UserWarning, match="fallback label 2 of 1 'run', 2 'walk'"):
+        p = ss.NNRLSPredictor(predictor=kf, fps=20.0)
+    assert p.label == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ss.NNRLSPredictor(predictor=kf, fps=20.0, label="run")
+    far = NNKalman("cv", horizon=(2, 5)).fit(train)
+    with pytest.warns(UserWarning, match=r"forecasts \[2, 5\] frames ahead, not 1"):
+        ss.NNRLSPredictor(predictor=far, fps=20.0)

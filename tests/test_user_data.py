@@ -48,8 +48,9 @@ def test_evaluate_train_and_predict_on_a_csv(
     assert main(["predict", "--model", str(model), "--data", str(csv), "--out",
                  str(forecasts), "--save-model", str(after), "--quiet"]) == 0  # fmt: skip
     f = pd.read_csv(forecasts)
-    assert list(f.columns) == ["trial", "frame", "horizon", "lead_ms", "x", "y", "z", "cov_xx",
-                               "cov_xy", "cov_xz", "cov_yy", "cov_yz", "cov_zz"]  # fmt: skip
+    assert list(f.columns) == ["trial", "frame", "t", "horizon", "lead_ms", "x", "y", "z",
+                               "cov_xx", "cov_xy", "cov_xz", "cov_yy", "cov_yz",
+                               "cov_zz"]  # fmt: skip
     assert set(f.horizon) == {1, 2, 3} and np.isfinite(f[["x", "cov_xx"]].to_numpy()).all()
     assert (f.cov_xx > 0).all()
     # the forecasts are those of the Python API, frame by frame

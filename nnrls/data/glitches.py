@@ -49,6 +49,7 @@ __all__ = [
     "MAX_SPEED",
     "DataGlitchWarning",
     "GlitchReport",
+    "UnitHintWarning",
     "bad_frames",
     "clean_positions",
     "mark_glitches",
@@ -60,6 +61,11 @@ MAX_SPEED = 25.0
 
 class DataGlitchWarning(UserWarning):
     """Frames of a raw recording were trimmed or marked missing as impossible."""
+
+
+class UnitHintWarning(DataGlitchWarning):
+    """A :class:`DataGlitchWarning` whose recording reaches beyond 50 m: very likely not in
+    metres (the command line refuses it unless ``--unit`` is given)."""
 
 
 @dataclass(frozen=True)
@@ -175,7 +181,7 @@ def clean_positions(
         warnings.warn(
             f"{trial_id}: every frame is impossible or missing; the trial is empty"
             f"{_then(unit_hint(P))}",
-            DataGlitchWarning,
+            UnitHintWarning if unit_hint(P) else DataGlitchWarning,
             stacklevel=2,
         )
         return P[:0], report
@@ -184,12 +190,12 @@ def clean_positions(
     P[interior] = np.nan
     report = GlitchReport(trial_id, T, first, T - 1 - last, tuple(int(i) for i in interior))
     if not report.changed and unit_hint(P):
-        warnings.warn(f"{trial_id}: {unit_hint(P)}", DataGlitchWarning, stacklevel=2)
+        warnings.warn(f"{trial_id}: {unit_hint(P)}", UnitHintWarning, stacklevel=2)
     if report.changed:
         warnings.warn(
             f"impossible frames removed from {report.describe()} (a joint at the origin "
             f"or faster than {max_speed:g} m/s){_then(unit_hint(P))}",
-            DataGlitchWarning,
+            UnitHintWarning if unit_hint(P) else DataGlitchWarning,
             stacklevel=2,
         )
     return P[first : last + 1], report

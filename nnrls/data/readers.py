@@ -300,15 +300,22 @@ def from_pandas(
         if rate is None:  # pragma: no cover - fps is checked above
             raise ValueError("no frame rate")
         start = int(frame[0])  # the file's number of the first frame kept
+        time0 = float(t[known][0]) if has_t else None  # the file's time of row 0 of P
         if has_t and irregular:
             start += int(np.flatnonzero(known)[0])
+        trimmed = 0
         if clean:
             P, report = clean_positions(P, rate, tid)
-            start += report.trimmed_start
+            trimmed = report.trimmed_start
         if len(P) == 0:
             continue
         lab = to_int[labels[0]]
-        meta: dict[str, Any] = {"first_frame": start}
+        meta: dict[str, Any] = {"first_frame": start + trimmed}
+        if not isinstance(labels[0], str):
+            meta["label_given"] = "number"  # matched to a model's table by number
+        if time0 is not None:
+            meta["t0"] = time0 + trimmed / rate
+            meta["resampled"] = bool(irregular)
         if "group" in g.columns:
             meta["group"] = str(g["group"].iloc[0])
         out.append(Trajectory(P, lab, tid, fps=rate, label_name=names.get(lab, ""), source=name,
@@ -338,6 +345,7 @@ def read_csv(
     import pandas as pd
 
     p = Path(path)
+    read_kw.setdefault("dtype", {"trial": str})  # ids as written: "001" and "01" are two trials
     try:
         df = pd.read_csv(p, **read_kw)
     except FileNotFoundError as exc:

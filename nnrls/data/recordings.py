@@ -138,7 +138,10 @@ def _labels_of(files: list[Path], labels: str | Path | None) -> dict[Path, str] 
         for p in files:
             lab_ = by_name.get(p.name, by_name.get(p.stem))
             if lab_ is None:
-                raise ValueError(f"{spec} gives no label for {p.name}")
+                raise ValueError(
+                    f"{spec} gives no label for {p.name}: add a line '{p.name},LABEL' (every "
+                    "file read needs one), or move the file out of the folder"
+                )
             out[p] = lab_
         return out
     try:
@@ -207,6 +210,8 @@ def read_recordings(
                 if scaled and tr.fps:
                     pos, report = clean_positions(pos, tr.fps, tid)
                     meta["first_frame"] = tr.first_frame + report.trimmed_start
+                    if "t0" in meta:
+                        meta["t0"] = tr.start_time + report.trimmed_start / tr.fps
                 if len(pos):
                     out.append(dataclasses.replace(tr, positions=pos, trial_id=tid, source=str(f),
                                                    meta=meta))  # fmt: skip
@@ -282,6 +287,8 @@ def split_segments(ts: TrajectorySet, seconds: float, *, need: int) -> Trajector
             if len(piece) < need:
                 continue
             at = {**meta, "first_frame": tr.first_frame + s}
+            if "t0" in meta:
+                at["t0"] = tr.start_time + s / rate
             out.append(dataclasses.replace(tr, positions=piece, trial_id=f"{tr.trial_id}#{i + 1}",
                                            timestamps=None, meta=at))  # fmt: skip
     return TrajectorySet(out, ts.name)

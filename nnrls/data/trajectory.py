@@ -128,6 +128,14 @@ class Trajectory:
         return int(self.meta.get("first_frame", 0))
 
     @property
+    def start_time(self) -> float:
+        """The file's time of the first frame, seconds (``meta["t0"]``: a CSV's t column),
+        else :attr:`first_frame` / fps."""
+        if "t0" in self.meta:
+            return float(self.meta["t0"])
+        return self.first_frame / self.fps if self.fps else float(self.first_frame)
+
+    @property
     def times(self) -> FloatArray:
         """Seconds since the first frame (timestamps, or frame index / fps)."""
         if self.timestamps is not None:

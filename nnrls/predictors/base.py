@@ -444,6 +444,11 @@ def _checks_train(fit: Any) -> Any:
 def training_windows(train: Any, n_past: int, horizon: Leads) -> tuple[FloatArray, FloatArray]:
     """Windows ``(S, X)`` of training trajectories (already preprocessed: no smoothing)."""
     w = make_windows(train, n_past, horizon, smooth=False)
+    if len(w.S) == 0:
+        need = n_past + max(lead_frames(horizon))
+        raise ValueError(f"train holds no complete window of n_past={n_past} frames and the "
+                         f"lead times {list(lead_frames(horizon))}: a fit needs trials with "
+                         f"{need} consecutive valid (not NaN) frames")  # fmt: skip
     return w.S, w.X
 
 

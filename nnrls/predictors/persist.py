@@ -329,6 +329,10 @@ def _remake(obj: Any, p: Path) -> None:
             arr = np.array([np.nan])
         if isinstance(v, bool) or arr.size == 0 or not (np.isfinite(arr) & (arr > 0)).all():
             raise ValueError(f"{p}: {cls.__name__}.{name} is {v!r} (an edited file)")
+    for name in ("horizon", "leads"):  # the lead times, as the options make them
+        a_, b_ = vars(obj).get(name), vars(fresh).get(name)
+        if b_ is not None and (type(a_) is not type(b_) or a_ != b_):
+            raise ValueError(f"{p}: {cls.__name__}.{name} does not follow from its lead times")
     for name in getattr(cls, "_derived", ()):  # what follows from the options, as made
         a: Any = getattr(obj, name, None)
         b: Any = getattr(fresh, name, None)

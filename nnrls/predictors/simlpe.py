@@ -303,6 +303,8 @@ class _SiMLPeBase(BodyPredictor):
                         f"features[{k}]: {name} must have shape {want} (precompute()'s), got "
                         f"{np.shape(a)}"
                     )
+            if np.asarray(v[2]).dtype != bool:
+                raise TypeError(f"features[{k}]: ok must be a boolean array of shape ({J},)")
             check_magnitude(f"features[{k}]", np.asarray(v[0], dtype=float))
             check_magnitude(f"features[{k}]", np.asarray(v[1], dtype=float))
             out[int(k)] = v

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -80,3 +82,20 @@ def test_millimetre_positions_get_a_unit_hint() -> None:
     with pytest.warns(DataGlitchWarning) as record:  # metres: no hint
         clean_positions(np.vstack([np.zeros((2, 3)), mm[2:] / 1000.0]), 30.0, "walk-m")
     assert all("--unit" not in str(w.message) for w in record)
+
+
+def test_a_far_recording_warns_with_the_unit_hint_category() -> None:
+    """The command line refuses data whose cleaning warned of positions beyond 50 m (a
+    recording in centimetres whose far frames were trimmed left a few near ones that
+    were fitted); the category, not the text, carries it."""
+    from nnrls.data.glitches import UnitHintWarning
+
+    P = np.column_stack([np.linspace(0, 80, 40), np.zeros(40), np.full(40, 1.0)])
+    P[:5] = 0.0  # a joint at the origin: trimmed
+    with pytest.warns(UnitHintWarning, match="--unit 0.01"):
+        clean_positions(P, 30.0, "cm")
+    near = P / 100
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        clean_positions(near, 30.0, "m")
+    assert said and all(w.category is DataGlitchWarning for w in said)

@@ -491,3 +491,28 @@ def test_an_edited_fitted_step_size_is_refused(tmp_path: Path, value: Any) -> No
     rewrite(path, change)
     with pytest.raises(ValueError, match=r"_step is .* \(an edited file\)|_step"):
         load_predictor(path)
+
+
+@pytest.mark.parametrize("value", ["x", -1, 10**20, 2])
+@pytest.mark.parametrize(("zoo", "where"), [("mixture", ("components", "v", 0)),
+                                            ("conformal", ("base",))])  # fmt: skip
+def test_an_edited_horizon_of_a_nested_predictor_is_refused(
+    tmp_path: Path, zoo: str, where: tuple[Any, ...], value: Any
+) -> None:
+    """A part's horizon edited to "x", -1 or 1e20 loaded (the remake took its lead times,
+    not its horizon) and failed later, or gave no rows; now its lead times and horizon
+    must be what its options make."""
+    from tests.predictor_zoo import ZOO
+
+    path = Path(ZOO[zoo][1]().save(tmp_path / "m.npz"))
+
+    def change(state: Any) -> Any:
+        node = state["dict"]
+        for key in where:
+            node = node[key]
+        node["dict"]["horizon"] = value
+        return state
+
+    rewrite(path, change)
+    with pytest.raises(ValueError, match="horizon"):
+        load_predictor(path)

@@ -229,6 +229,7 @@ def test_precomputed_features_give_the_same_forecasts(rng: np.random.Generator) 
     for bad, text in (({k: (phi[:1], last, ok)}, rf"features\[{k}\]: phi must have shape"),
                       ({k: (phi, last[:1], ok)}, rf"features\[{k}\]: last must have shape"),
                       ({k: (phi, last)}, rf"features\[{k}\] must be a tuple"),
-                      ({"4": good[k]}, "the keys must be frame numbers")):  # fmt: skip
+                      ({"4": good[k]}, "the keys must be frame numbers"),
+                      ({k: (phi, last, ok.astype(float))}, "ok must be a boolean")):  # fmt: skip
         with pytest.raises((TypeError, ValueError), match=text):
             pred.run_trial(P, features=bad)
