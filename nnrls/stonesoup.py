@@ -127,8 +127,8 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
             if table is not None and len(table) > 1:
                 known = ", ".join(f"{k} {v!r}" if v else str(k) for k, v in table.items())
                 warnings.warn(
-                    f"no label given: the tracks run as the predictor's fallback label "
-                    f"{self.label} of {known} (give label=...)",
+                    f"no label given: the tracks run as label {self.label}, the predictor's "
+                    f"fallback (its labels: {known}; give label=...)",
                     UserWarning,
                     stacklevel=2,
                 )

@@ -365,3 +365,40 @@ def test_resampled_trials_give_each_forecasts_time_on_the_files_clock(
     early = f[f.frame < 15].drop_duplicates("frame")
     np.testing.assert_allclose(early.t, 5.0 + early.frame / 30.0, atol=1e-9)
     assert f.t.max() == pytest.approx(one.t.max(), abs=1 / 30)
+
+
+def test_a_file_with_numbers_and_names_is_matched_by_name_and_its_times_from_row_0(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The re-check on 6dbb577: a CSV as to_pandas() writes it (numbers and label_name) was
+    warned of as "labelled by number", and ran by number where its numbers contradict
+    the model's names; a trial whose first t cell is empty had every t one frame late."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    df = pd.read_csv(csv_file(tmp_path / "a.csv"))
+    df["label_name"] = df["label"].map({1: "walk", 2: "run"})
+    both = tmp_path / "both.csv"
+    df.to_csv(both, index=False)
+    model = tmp_path / "m.npz"
+    assert main(["train", "--data", str(both), "--fps", "30", "--method", "kalman-cv",
+                 "--quick", "--quiet", "--out", str(model)]) == 0  # fmt: skip
+    assert load_predictor(model).labels == {1: "walk", 2: "run"}
+    out, swapped_out = tmp_path / "f.csv", tmp_path / "g.csv"
+    err = predict_err(capsys, "--model", str(model), "--data", str(both), "--out", str(out))
+    assert "by number" not in err, err
+    swapped = tmp_path / "swapped.csv"  # the numbers of another numbering, the names right
+    df.assign(label=df.label.map({1: 2, 2: 1})).to_csv(swapped, index=False)
+    predict_err(capsys, "--model", str(model), "--data", str(swapped), "--out", str(swapped_out))
+    pd.testing.assert_frame_equal(pd.read_csv(out), pd.read_csv(swapped_out))
+    from nnrls.data import read_csv
+
+    table = load_predictor(model).labels
+    right = {t.trial_id: t.label for t in read_csv(both, fps=30.0, label_names=table)}
+    assert {t.trial_id: t.label for t in read_csv(swapped, fps=30.0, label_names=table)} == right
+    assert set(right.values()) == {1, 2}  # by name: the file's numbers are not used
+    timed = df.assign(t=2.0 + df.frame / 30.0)
+    timed.loc[timed.groupby("trial").head(1).index, "t"] = np.nan  # no time at row 0
+    gap = tmp_path / "t.csv"
+    timed.to_csv(gap, index=False)
+    predict_err(capsys, "--model", str(model), "--data", str(gap), "--out", str(out))
+    f = pd.read_csv(out)
+    np.testing.assert_allclose(f.t, 2.0 + f.frame / 30.0, atol=1e-9)

@@ -239,7 +239,8 @@ def test_the_plugin_says_the_label_and_lead_times_it_was_not_given() -> None:
     ss = plugin()
     train = generate_ti(trials_per_class=2, seed=0)
     kf = NNKalman("cv").fit(train).set_labels({1: "run", 2: "walk"}, 2)
-    with pytest.warns(UserWarning, match="fallback label 2 of 1 'run', 2 'walk'"):
+    said = r"run as label 2, the predictor's fallback \(its labels: 1 'run', 2 'walk'"
+    with pytest.warns(UserWarning, match=said):
         p = ss.NNRLSPredictor(predictor=kf, fps=20.0)
     assert p.label == 2
     with warnings.catch_warnings():

@@ -239,7 +239,12 @@ def from_pandas(
     blank = df["trial"].isna() | (df["trial"].astype(str).str.strip() == "")
     if blank.any():
         raise ValueError(f"column 'trial', row {_first(blank, df)}: empty cell (name every trial)")
-    to_int, names = _label_map(df["label"].tolist(), label_names)
+    by = "label"  # a model's table matches a file's names, where it has them for every row
+    if label_names and any(label_names.values()) and "label_name" in df.columns:
+        given = df["label_name"]
+        if given.map(lambda n: isinstance(n, str) and bool(n.strip())).all():
+            by = "label_name"
+    to_int, names = _label_map(df[by].tolist(), label_names)
     if "label_name" in df.columns and not names:
         names = {
             int(to_int[lab]): str(n)
@@ -255,7 +260,7 @@ def from_pandas(
         if odd.any():
             raise ValueError(
                 f"column 'frame', row {_first(odd, g)}: trial {tid!r}: frame must hold "
-                f"integers (of sane size), got {frame[odd][0]!r}"
+                f"integers (of sane size), got {float(frame[odd][0])!r}"
             )
         frame = frame.astype(np.int64)
         same = np.diff(frame) == 0
@@ -265,11 +270,11 @@ def from_pandas(
                 f"column 'frame', row {rows[1]}: trial {tid!r}: frame "
                 f"{frame[1:][same][0]} repeats (first at row {rows[0]})"
             )
-        labels = g["label"].unique()
+        labels = g[by].unique()
         if len(labels) != 1:
-            changed = (g["label"] != g["label"].iloc[0]).to_numpy()
+            changed = (g[by] != g[by].iloc[0]).to_numpy()
             raise ValueError(
-                f"column 'label', row {_first(changed, g)}: trial {tid!r}: the label changes "
+                f"column {by!r}, row {_first(changed, g)}: trial {tid!r}: the label changes "
                 f"within the trial ({list(labels)})"
             )
         T = int(frame[-1] - frame[0] + 1)
@@ -300,7 +305,11 @@ def from_pandas(
         if rate is None:  # pragma: no cover - fps is checked above
             raise ValueError("no frame rate")
         start = int(frame[0])  # the file's number of the first frame kept
-        time0 = float(t[known][0]) if has_t else None  # the file's time of row 0 of P
+        time0 = None  # the file's time of row 0 of P (its first known t, back to row 0)
+        if has_t:
+            time0 = float(t[known][0])
+            if not irregular:
+                time0 -= int(np.flatnonzero(known)[0]) / rate
         if has_t and irregular:
             start += int(np.flatnonzero(known)[0])
         trimmed = 0

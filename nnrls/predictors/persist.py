@@ -289,7 +289,7 @@ def _check_options(pred: Any, p: Path) -> None:
     from .body import BodyPredictor
     from .conformal import ConformalCalibrator
 
-    for obj in model_parts(pred):
+    for obj in reversed(list(model_parts(pred))):  # parts first: the edited one is named
         if isinstance(obj, Predictor | BodyPredictor | ConformalCalibrator):
             _remake(obj, p)
 
