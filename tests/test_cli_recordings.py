@@ -278,7 +278,7 @@ def test_predict_names_forecasts_by_the_files_own_frame_numbers(
     out = tmp_path / "f.csv"
     err = predict_err(capsys, "--model", str(model), "--data", str(shifted), "--quiet",
                       "--out", str(out))  # fmt: skip
-    assert "the first 1 frames trimmed" in err
+    assert "the first frame trimmed" in err
     f = pd.read_csv(out)
     for trial, g in df.groupby("trial"):
         made = f[f.trial == str(trial)].frame
@@ -395,6 +395,20 @@ def test_a_file_with_numbers_and_names_is_matched_by_name_and_its_times_from_row
     right = {t.trial_id: t.label for t in read_csv(both, fps=30.0, label_names=table)}
     assert {t.trial_id: t.label for t in read_csv(swapped, fps=30.0, label_names=table)} == right
     assert set(right.values()) == {1, 2}  # by name: the file's numbers are not used
+    # a name missing on one row, names that contradict a text label, an empty label cell:
+    # refused (one empty label_name cell dropped the names, and the numbers ran)
+    edits: list[tuple[pd.DataFrame, str]] = [
+        (df.assign(label_name=df.label_name.where(df.index != 5)),
+         "column 'label_name', line 7: empty cell"),
+        (df.assign(label=df.label_name.map({"walk": "run", "run": "walk"})),
+         "label 'run' and label_name 'walk' disagree"),
+        (df.assign(label=df.label.where(df.index != 3)), "column 'label' holds an empty cell"),
+    ]  # fmt: skip
+    for edited, text in edits:
+        bad = tmp_path / "bad.csv"
+        edited.to_csv(bad, index=False)
+        with pytest.raises(ValueError, match=text):
+            read_csv(bad, fps=30.0, label_names=table)
     timed = df.assign(t=2.0 + df.frame / 30.0)
     timed.loc[timed.groupby("trial").head(1).index, "t"] = np.nan  # no time at row 0
     gap = tmp_path / "t.csv"

@@ -87,9 +87,11 @@ class GlitchReport:
         """One line for a warning or a log."""
         parts = []
         if self.trimmed_start:
-            parts.append(f"the first {self.trimmed_start} frames trimmed")
+            n = self.trimmed_start
+            parts.append("the first frame trimmed" if n == 1 else f"the first {n} frames trimmed")
         if self.trimmed_end:
-            parts.append(f"the last {self.trimmed_end} frames trimmed")
+            n = self.trimmed_end
+            parts.append("the last frame trimmed" if n == 1 else f"the last {n} frames trimmed")
         if self.missing:
             shown = ", ".join(str(i) for i in self.missing[:10])
             more = f" and {len(self.missing) - 10} more" if len(self.missing) > 10 else ""

@@ -239,11 +239,25 @@ def from_pandas(
     blank = df["trial"].isna() | (df["trial"].astype(str).str.strip() == "")
     if blank.any():
         raise ValueError(f"column 'trial', row {_first(blank, df)}: empty cell (name every trial)")
-    by = "label"  # a model's table matches a file's names, where it has them for every row
+    by = "label"  # a model's named table matches a file's names (label_name, every row)
     if label_names and any(label_names.values()) and "label_name" in df.columns:
+        _label_map(df["label"].tolist())  # the label column is checked all the same
         given = df["label_name"]
-        if given.map(lambda n: isinstance(n, str) and bool(n.strip())).all():
-            by = "label_name"
+        blank = ~given.map(lambda n: isinstance(n, str) and bool(n.strip()))
+        if blank.any():
+            raise ValueError(
+                f"column 'label_name', row {_first(blank, df)}: empty cell (the model matches "
+                "labels by name: name every row, or drop the column to match by number)"
+            )
+        text = df["label"].map(lambda v: isinstance(v, str))
+        clash = text & (df["label"].astype(str).str.strip() != given.str.strip())
+        if clash.any():
+            row = _first(clash, df)
+            raise ValueError(
+                f"row {row}: label {df['label'][row]!r} and label_name {given[row]!r} "
+                "disagree (give one name, or drop one of the columns)"
+            )
+        by = "label_name"
     to_int, names = _label_map(df[by].tolist(), label_names)
     if "label_name" in df.columns and not names:
         names = {
