@@ -53,6 +53,7 @@ from .._validation import MAX_MAGNITUDE, FloatArray, check_range
 from .asfamc import check_amc, forward_kinematics, read_amc_lines, read_asf
 from .bvh_text import parse_bvh
 from .glitches import clean_positions
+from .labelling import _first, _label_map, label_column
 from .trajectory import Trajectory, TrajectorySet
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -69,44 +70,6 @@ __all__ = [
 
 #: The columns of the long format (``t`` is optional).
 REQUIRED_COLUMNS = ("trial", "frame", "x", "y", "z", "label")
-
-
-def _label_map(
-    labels: Any, table: Mapping[int, str] | None = None
-) -> tuple[dict[Any, int], dict[int, str]]:
-    """Raw label -> integer, and integer -> name ('' for integer labels).
-
-    With a model's `table` (integer -> name), names are matched through it; names it
-    does not hold get new numbers after its largest (a predictor warns about them)."""
-    values = list(dict.fromkeys(labels))
-    for v in values:
-        if isinstance(v, (bool, np.bool_)) or (isinstance(v, float) and not np.isfinite(v)):
-            what = "an empty cell" if isinstance(v, float) else f"{v!r}"
-            raise ValueError(f"column 'label' holds {what}; every row needs a label")
-        if isinstance(v, str) and not v.strip():
-            raise ValueError("column 'label' holds an empty name; every row needs a label")
-    named = {k: n for k, n in (table or {}).items() if n}
-    if all(isinstance(v, (int, np.integer)) for v in values):
-        return {v: int(v) for v in values}, named
-    if all(isinstance(v, (float, np.floating)) and float(v).is_integer() for v in values):
-        return {v: int(v) for v in values}, named
-    if not all(isinstance(v, str) for v in values):
-        raise ValueError(
-            "column 'label' mixes names and numbers; give every trial a name, or every "
-            "trial an integer"
-        )
-    if table is not None:
-        by_name = {n: k for k, n in table.items() if n}
-        ids = dict(by_name)
-        nxt = max(table, default=0) + 1
-        for n in sorted(set(values) - set(by_name)):
-            ids[n] = nxt
-            nxt += 1
-        names = {**dict(table), **{i: n for n, i in ids.items()}}
-        return {v: ids[v] for v in values}, names
-    names_sorted = sorted(values)
-    ids = {n: i + 1 for i, n in enumerate(names_sorted)}
-    return {v: ids[v] for v in values}, {i: n for n, i in ids.items()}
 
 
 #: Frame rates a recording may have (frames per second).
@@ -239,25 +202,7 @@ def from_pandas(
     blank = df["trial"].isna() | (df["trial"].astype(str).str.strip() == "")
     if blank.any():
         raise ValueError(f"column 'trial', row {_first(blank, df)}: empty cell (name every trial)")
-    by = "label"  # a model's named table matches a file's names (label_name, every row)
-    if label_names and any(label_names.values()) and "label_name" in df.columns:
-        _label_map(df["label"].tolist())  # the label column is checked all the same
-        given = df["label_name"]
-        blank = ~given.map(lambda n: isinstance(n, str) and bool(n.strip()))
-        if blank.any():
-            raise ValueError(
-                f"column 'label_name', row {_first(blank, df)}: empty cell (the model matches "
-                "labels by name: name every row, or drop the column to match by number)"
-            )
-        text = df["label"].map(lambda v: isinstance(v, str))
-        clash = text & (df["label"].astype(str).str.strip() != given.str.strip())
-        if clash.any():
-            row = _first(clash, df)
-            raise ValueError(
-                f"row {row}: label {df['label'][row]!r} and label_name {given[row]!r} "
-                "disagree (give one name, or drop one of the columns)"
-            )
-        by = "label_name"
+    by = label_column(df, label_names)  # names through a model's table, where they are given
     to_int, names = _label_map(df[by].tolist(), label_names)
     if "label_name" in df.columns and not names:
         names = {
@@ -344,11 +289,6 @@ def from_pandas(
         out.append(Trajectory(P, lab, tid, fps=rate, label_name=names.get(lab, ""), source=name,
                               meta=meta))  # fmt: skip
     return TrajectorySet(out, name)
-
-
-def _first(mask: Any, df: Any) -> Any:
-    """The index label of the first True of `mask` (:func:`read_csv` makes it the line)."""
-    return df.index[int(np.flatnonzero(np.asarray(mask))[0])]
 
 
 def read_csv(

@@ -51,7 +51,8 @@ import numpy as np
 
 from .._validation import check_range
 from .glitches import clean_positions
-from .readers import _label_map, read_asf_amc, read_bvh, read_bvh_joints, read_csv, same_rate
+from .labelling import _label_map
+from .readers import read_asf_amc, read_bvh, read_bvh_joints, read_csv, same_rate
 from .trajectory import Trajectory, TrajectorySet
 
 __all__ = ["SUFFIXES", "Recordings", "read_recordings", "same_rate", "sha256", "split_segments"]
