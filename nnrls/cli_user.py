@@ -249,7 +249,9 @@ def fit_user_data(args: argparse.Namespace, log: Any, progress: bool) -> int:
         f"frames{at})"
     )
     if any(ts.label_names.values()):
-        print("labels: " + ", ".join(f"{k} {v!r}" for k, v in sorted(ts.label_names.items())))
+        from .predictors.labels import describe_table
+
+        print(f"labels: {describe_table(ts.label_names)}")
     if sel is not None:
         grouped = any("group" in t.meta for t in ts)
         unit = "group (the group column, or a segment's recording)" if grouped else "trial"
@@ -358,7 +360,9 @@ def cmd_predict(args: argparse.Namespace) -> int:
         )
     numbered = any(t.meta.get("label_given") == "number" for t in ts)
     if table is not None and any(table.values()) and numbered:
-        known = ", ".join(f"{k} {v!r}" for k, v in table.items())
+        from .predictors.labels import describe_table
+
+        known = describe_table(table)
         used = ", ".join(str(v) for v in sorted({int(t.label) for t in ts}))
         _warn(
             f"{args.data} labels its trials by number ({used}), the model by name ({known}): "

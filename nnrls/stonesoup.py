@@ -67,6 +67,7 @@ from ._validation import (
 from .data.readers import same_rate
 from .data.trajectory import check_trajectory_set
 from .predictors import Predictor
+from .predictors.labels import describe_table
 
 __all__ = ["NNRLSPredictor", "fit_constant_velocity"]
 
@@ -125,7 +126,7 @@ class NNRLSPredictor(StoneSoupPredictor):  # type: ignore[misc]
             fallback = self.predictor.fallback_label
             self.label = fallback if fallback is not None else (min(table) if table else 1)
             if table is not None and len(table) > 1:
-                known = ", ".join(f"{k} {v!r}" if v else str(k) for k, v in table.items())
+                known = describe_table(table)
                 warnings.warn(
                     f"no label given: the tracks run as label {self.label}, the predictor's "
                     f"fallback (its labels: {known}; give label=...)",

@@ -210,9 +210,7 @@ def read_recordings(
                 pos, meta = tr.positions * (unit or 1.0), dict(tr.meta)
                 if scaled and tr.fps:
                     pos, report = clean_positions(pos, tr.fps, tid)
-                    meta["first_frame"] = tr.first_frame + report.trimmed_start
-                    if "t0" in meta:
-                        meta["t0"] = tr.start_time + report.trimmed_start / tr.fps
+                    meta = tr.meta_from(report.trimmed_start)
                 if len(pos):
                     out.append(dataclasses.replace(tr, positions=pos, trial_id=tid, source=str(f),
                                                    meta=meta))  # fmt: skip
@@ -273,7 +271,7 @@ def split_segments(ts: TrajectorySet, seconds: float, *, need: int) -> Trajector
     for tr in ts:
         # the segments of one take are one unit of generalization: grouped selection
         # (fold_indices) never puts segments of one take on both sides of a fold
-        meta = {**tr.meta, "group": trial_group(tr)}
+        group = trial_group(tr)
         rate = tr.fps or 30.0
         n = round(seconds * rate)
         if n < need:
@@ -287,9 +285,7 @@ def split_segments(ts: TrajectorySet, seconds: float, *, need: int) -> Trajector
             piece = tr.positions[s : s + n]
             if len(piece) < need:
                 continue
-            at = {**meta, "first_frame": tr.first_frame + s}
-            if "t0" in meta:
-                at["t0"] = tr.start_time + s / rate
+            at = {**tr.meta_from(s), "group": group}
             out.append(dataclasses.replace(tr, positions=piece, trial_id=f"{tr.trial_id}#{i + 1}",
                                            timestamps=None, meta=at))  # fmt: skip
     return TrajectorySet(out, ts.name)

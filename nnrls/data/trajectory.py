@@ -135,6 +135,14 @@ class Trajectory:
             return float(self.meta["t0"])
         return self.first_frame / self.fps if self.fps else float(self.first_frame)
 
+    def meta_from(self, n: int) -> dict[str, Any]:
+        """`meta` for this trial's frames from frame n on (its first frame and start time
+        moved n frames later), for a trimmed copy or a segment."""
+        meta = {**self.meta, "first_frame": self.first_frame + n}
+        if "t0" in self.meta:
+            meta["t0"] = self.start_time + n / (self.fps or 1.0)
+        return meta
+
     @property
     def times(self) -> FloatArray:
         """Seconds since the first frame (timestamps, or frame index / fps)."""

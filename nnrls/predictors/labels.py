@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["UnseenLabelWarning", "check_table", "fallback_of", "resolve_label"]
+__all__ = ["UnseenLabelWarning", "check_table", "describe_table", "fallback_of", "resolve_label"]
 
 
 class UnseenLabelWarning(UserWarning):
@@ -87,6 +87,16 @@ def _show(table: dict[int, str], k: int) -> str:
     return f"{k} {table[k]!r}" if table[k] else str(k)
 
 
+def describe_table(table: Mapping[int, str]) -> str:
+    """A label table as a user reads it: ``1 'run', 2 'walk'`` (numbers alone where unnamed).
+
+    >>> describe_table({2: "walk", 1: "run", 3: ""})
+    "1 'run', 2 'walk', 3"
+    """
+    ordered = dict(sorted(table.items()))
+    return ", ".join(_show(ordered, k) for k in ordered)
+
+
 #: The largest label magnitude (labels are inputs of the networks).
 MAX_LABEL = 10**6
 
@@ -119,7 +129,7 @@ def resolve_label(pred: Any, label: Any) -> int:
     fallback = pred.fallback_label if pred.fallback_label is not None else min(table)
     if label not in warned:
         warned.add(label)
-        known = ", ".join(_show(table, k) for k in table)
+        known = describe_table(table)
         digits = isinstance(label, str) and label.strip().lstrip("+-").isdigit()
         hint = (
             f" (the number {int(label)}, not the text, names label {int(label)})" if digits else ""
