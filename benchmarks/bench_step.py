@@ -129,7 +129,8 @@ def kernel_only(zs: np.ndarray, phis: np.ndarray, config: RLSPAAConfig) -> Stepp
     msee = s.N is not None
     N, E, ib, gb = (s.N, s.E, s.innov, s.gains) if msee else (empty,) * 4
     outs = [np.empty_like(a) for a in (s.theta, s.gain, N, E, ib, gb, s.n_changes, s.pos, s.k)]
-    tail = [np.empty((1, M_OUT)), np.empty((1, M_OUT, M_OUT)), np.empty((1, N_FEAT))]
+    tail = [np.empty((1, M_OUT)), np.empty((1, M_OUT)), np.empty((1, M_OUT, M_OUT))]
+    tail += [np.empty((1, N_FEAT))]  # z, innovation, S, K, then the denominator and status
     tail += [np.empty(1), np.empty(1, dtype=np.int64)]
     par = np.array([c.lam1, c.lam2, 1.0])
     flags = np.array([c.information, msee, c.drift, True], dtype=np.int64)

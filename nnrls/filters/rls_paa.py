@@ -47,13 +47,6 @@ __all__ = ["RLSPAABank", "RLSPAAFilter"]
 _F64, _MAX2 = np.dtype(np.float64), MAX_MAGNITUDE**2
 
 
-def _ready(a: Any, shape: tuple[int, ...], values: bool = True) -> bool:
-    """Whether `a` is a float64 array of `shape` (and if `values`, of magnitude at most
-    MAX_MAGNITUDE: a sum of squares at most MAX_MAGNITUDE**2 bounds every entry)."""
-    ok = type(a) is np.ndarray and a.dtype == _F64 and a.shape == shape
-    return ok and (not values or bool(np.vdot(a, a) <= _MAX2))
-
-
 def _real(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
     """`value` as a float array of `shape` (NaN allowed), or an error naming it."""
     reject_non_real(name, value)
@@ -216,10 +209,13 @@ class RLSPAAFilter(KronAttributes):
 
         Every observed entry must be finite with magnitude at most MAX_MAGNITUDE; the usual
         call (float64 arrays, all observed) by two dot products, or by the compiled kernel."""
+        if mask is None and type(z) is np.ndarray and type(phi) is np.ndarray:  # the usual call
+            zs, ps = self._shapes  # (a float64 array's dtype is numpy's one instance)
+            fit = z.dtype is _F64 is phi.dtype and z.shape == zs and phi.shape == ps
+            by_kernel = self._config.backend == "compiled"  # values: the kernel, or two dots
+            if fit and (by_kernel or np.vdot(z, z) + np.vdot(phi, phi) <= _MAX2):
+                return (z, phi, None) if self._axis else (z[None], phi[None], None)
         J, m, n = self._J, self._m, self._n
-        v = self._config.backend != "compiled"  # the kernel checks the values itself
-        if mask is None and _ready(z, self._shapes[0], v) and _ready(phi, self._shapes[1], v):
-            return z.reshape(J, m), phi.reshape(J, n), None
         if phi is None:
             raise TypeError(f"phi must be given (the features of this step, {n} values)")
         if isinstance(phi, (int, float, complex, np.number)):
@@ -257,9 +253,7 @@ class RLSPAAFilter(KronAttributes):
         return np.where(act[:, None], Z, 0.0), np.where(act[:, None], P, 0.0), act
 
     def _noise(self, R: Any) -> tuple[FloatArray, float]:
-        """This step's noise (J, m, m) and its scale c (R = c W, which keeps P = W kron N)."""
-        if R is None:
-            return self._W, 1.0
+        """This step's noise R (J, m, m) and its scale c (R = c W, which keeps P = W kron N)."""
         RR = self._check_W("R", R)
         if self._t.state.N is None:
             return RR, 1.0
@@ -294,9 +288,10 @@ class RLSPAAFilter(KronAttributes):
             :math:`X_{xx}(k+1|k) = \\Phi X_{\\tilde\\theta\\tilde\\theta} \\Phi^T + R`
             (eq. update_x).
         """
-        J, n = self._J, self._n
-        shape = self._shapes[1]
-        P = (phi if _ready(phi, shape) else as_finite_array("phi", phi, shape)).reshape(J, n)
+        J, n, shape = self._J, self._n, self._shapes[1]
+        ok = type(phi) is np.ndarray and phi.dtype is _F64 and phi.shape == shape
+        P = phi if ok and np.vdot(phi, phi) <= _MAX2 else as_finite_array("phi", phi, shape)
+        P = P.reshape(J, n)
         RR = self._W if R is None else self._check_W("R", R)
         with np.errstate(over="ignore", invalid="ignore"):
             mean, cov = step.forecast(self._t.state, self._W, RR, P)
@@ -332,7 +327,7 @@ class RLSPAAFilter(KronAttributes):
             self._t.z = np.full((self._J, self._m), np.nan)
             return
         zz, pp, act = self._inputs(z, phi, mask)
-        RR, c = self._noise(R)
+        RR, c = (self._W, 1.0) if R is None else self._noise(R)
         self._measure(zz, pp, act, RR, c, forget=False)
 
     def step(self, z: Any, phi: Any = None, mask: Any = None, *, R: Any = None) -> None:
@@ -342,25 +337,43 @@ class RLSPAAFilter(KronAttributes):
             self.update(None)
             return
         zz, pp, act = self._inputs(z, phi, mask)
-        RR, c = self._noise(R)
+        RR, c = (self._W, 1.0) if R is None else self._noise(R)
         self._measure(zz, pp, act, RR, c, forget=True)
 
     def _measure(
         self, z: FloatArray, phi: FloatArray, act: Any, R: FloatArray, c: float, forget: bool
     ) -> None:
         """The step on validated inputs; nothing changes before it is known to be good."""
-        if self._config.backend == "compiled" and self._compiled(z, phi, act, R, c, forget):
-            return
         t = self._t
-        prior = t.state
-        if forget:  # the time update (and, for plain forgetting, its wind-up check)
-            prior = step.predict(prior, self._c)
-            ok = step.gain_health(prior.gain, self._c.information)
+        if self._config.backend == "compiled":  # the kernel, into spare buffers
+            pool, old, buf, msee = t.pool, t.state, t.buf, t.state.N is not None
+            b = pool.pop() if pool and pool[-1].free() else kernel.Buffers(self._J, self._m,
+                self._n, self._config.window, msee, self._empty)  # fmt: skip
+            worst = kernel.kron_step(
+                *(buf.inputs if buf is not None and buf.state is old else kernel.inputs(old,
+                  self._empty)), phi, z, self._ones if act is None else act, self._W, R,
+                self._c.R0, *kernel.arguments(self._c, msee, forget, c), *b.args)  # fmt: skip
+            if worst == kernel.OK:
+                if forget:  # the prior is made from `old` when read; spare buffers before it
+                    if t.prev is not None and len(pool) < 2:
+                        pool.append(t.prev)
+                    t.prior, t.prior_of = None, old
+                t.prev, t.buf, t.state, t.post = buf, b, b.state, b.state
+                t.out, t.z, t.ll = b.out, b.z, None
+                return
+            pool.append(b)  # unhealthy: the numpy step below reports or resets the filter
+            if worst != kernel.UNHEALTHY:  # the values the fast path leaves to the kernel
+                name = "phi" if worst == kernel.BAD_PHI else "z"
+                raise ValueError(f"{name} must be finite of magnitude at most 1e30 (no NaN)")
+        prior = old = t.state
+        fused = forget  # the time update inside the step (the prior made when read)
+        if forget:  # plain forgetting's wind-up check of F / lam1
+            ok = step.gain_health(old.gain, self._c.information, 1.0 / self._c.lam1)
             if ok is not None and not ok.all():
                 self._diverged(~ok, "the adaptation gain F wound up and would overflow")
-                prior = self._initial(~ok, prior)
+                prior, fused = self._initial(~ok, step.predict(old, self._c)), False
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            new, out = step.update(prior, self._c, z, phi, self._W, R, c, act)
+            new, out = step.update(prior, self._c, z, phi, self._W, R, c, act, fused)
             bad, why = step.health(new, out, phi)
         if act is not None:
             bad &= act
@@ -370,38 +383,9 @@ class RLSPAAFilter(KronAttributes):
             self._diverged(bad, why)  # raises with the state untouched, or resets
             new = self._initial(bad, new)
         if forget:
-            t.prior = t.prior_of = prior
+            t.prior, t.prior_of = (None, old) if fused else (prior, prior)
         t.state, t.post, t.out, t.z, t.ll = new, new, out, z.copy(), None
         t.buf = t.prev = None  # `new` may share arrays with them
-
-    def _compiled(
-        self, z: FloatArray, phi: FloatArray, act: Any, R: FloatArray, c: float, forget: bool
-    ) -> bool:
-        """The step by the kernel, into spare buffers; False (nothing changed) when the numpy
-        step must decide (a filter failed the health check: it reports or resets it)."""
-        t = self._t
-        pool, old = t.pool, t.state
-        J, m, n, w = self._J, self._m, self._n, self._config.window
-        b = pool.pop() if pool and pool[-1].free() else kernel.Buffers(J, m, n, w,
-            old.N is not None, self._empty)  # fmt: skip
-        par, flags = kernel.arguments(self._c, old.N is not None, forget, c)
-        worst = kernel.kron_step(
-            *(t.buf.inputs if t.buf is not None and t.buf.state is old else kernel.inputs(
-                old, self._empty)), phi, z, self._ones if act is None else act, self._W, R,
-            self._c.R0, par, flags, *b.args)  # fmt: skip
-        if worst != kernel.OK:
-            pool.append(b)
-            if worst != kernel.UNHEALTHY:  # the values the fast path leaves to the kernel
-                name = "phi" if worst == kernel.BAD_PHI else "z"
-                raise ValueError(f"{name} must be finite of magnitude at most 1e30 (no NaN)")
-            return False
-        if forget:  # the prior is made from `old` when read; the buffers before it are spare
-            if t.prev is not None and len(pool) < 2:
-                pool.append(t.prev)
-            t.prior, t.prior_of = None, old
-        t.prev, t.buf, t.state, t.post = t.buf, b, b.state, b.state
-        t.out, t.z, t.ll = b.out, z.copy(), None
-        return True
 
     def batch_filter(self, zs: Any, phis: Any, *, store_gain: bool = False) -> RLSPAABatchResult:
         """Filter whole sequences: ``zs`` (T, m) (rows may be None), ``phis`` (T, n).

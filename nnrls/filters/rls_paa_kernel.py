@@ -2,7 +2,7 @@ r"""The step of :mod:`nnrls.filters.rls_paa_step`, compiled (numba, the ``fast``
 
 :func:`kron_step` does a whole step (the time update, when asked, and the measurement
 update) of J filters on the same (J, ...) arrays as the numpy step, with the same
-equations in the same order, and the same health check; ``backend="compiled"`` of
+equations (entry by entry) and the same health check; ``backend="compiled"`` of
 :class:`~nnrls.filters.RLSPAAFilter` calls it (the tests hold the two to 1e-12 over
 100,000 steps). It reads the state and writes the next one into other arrays
 (:class:`Buffers`, reused once nothing can see them).
@@ -101,7 +101,7 @@ def _kron_step(
     phi: FloatArray, z: FloatArray, active: Any, W: FloatArray, R: FloatArray,
     R0: FloatArray, par: FloatArray, flags: Any,
     theta2: FloatArray, gain2: FloatArray, N2: FloatArray, E2: FloatArray,
-    ib2: FloatArray, gb2: FloatArray, nc2: Any, pos2: Any, k2: Any,
+    ib2: FloatArray, gb2: FloatArray, nc2: Any, pos2: Any, k2: Any, z2: FloatArray,
     innov: FloatArray, S: FloatArray, K: FloatArray, denom: FloatArray, status: Any,
 ) -> int:  # fmt: skip  # pragma: no cover - compiled
     """One step of every filter; returns the worst status (0: every filter healthy).
@@ -117,6 +117,7 @@ def _kron_step(
         status[j] = OK
         denom[j] = math.nan
         th, G, ph, zj = theta[j], gain[j], phi[j], z[j]
+        z2[j, :] = zj  # the measurement, kept (filterpy's z)
         th2, G2, Kj, inj, Sj = theta2[j], gain2[j], K[j], innov[j], S[j]
         # ---- time update (update_F): F / lam1, or R <- lam1 R + (1 - lam1) R0
         g = 1.0 / lam1 if forget else 1.0
@@ -325,12 +326,12 @@ class Buffers:
     outputs, ``inputs`` the state's arrays as it reads them (placeholders, MSEE off).
     """
 
-    __slots__ = ("args", "inputs", "out", "owner", "refs", "state")
+    __slots__ = ("args", "inputs", "out", "owner", "refs", "state", "z")
 
     def __init__(self, J: int, m: int, n: int, w: int, msee: bool, empty: FloatArray) -> None:
         shapes: list[tuple[int, ...]] = [(m, n), (n, n)]
         shapes += [(n, n), (m, n), (w, m), (w, n)] if msee else []
-        shapes += [(m,), (m, m), (n,), ()]  # innovation, S, K, denominator
+        shapes += [(m,), (m,), (m, m), (n,), ()]  # z, innovation, S, K, denominator
         ends = np.cumsum([0] + [J * math.prod(sh) for sh in shapes])
         self.owner: Any = np.empty(ends[-1] + 4 * J)
         arrays = [
@@ -341,9 +342,9 @@ class Buffers:
         counts = [ints[i * J : (i + 1) * J] for i in range(4)]
         theta, gain, *rest = arrays
         self.state = KronState(theta, gain, *(rest[:4] if msee else [None] * 4), *counts[:3])
-        self.out = StepOutput(*rest[-4:])
+        self.out, self.z = StepOutput(*rest[-4:]), rest[-5]
         held = rest[:4] if msee else [empty] * 4
-        self.args: tuple[Any, ...] = (theta, gain, *held, *counts[:3], *rest[-4:], counts[3])
+        self.args: tuple[Any, ...] = (theta, gain, *held, *counts[:3], *rest[-5:], counts[3])
         self.inputs = self.args[:9]
         del ints  # what holds the owner from now on: the views above
         self.refs = sys.getrefcount(self.owner)

@@ -137,9 +137,11 @@ def _rls_gain(
     gain: FloatArray, phi: FloatArray, c: KronConstants
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """K, the new gain matrix and the denominator, per filter (eq. update_F)."""
-    pp = _outer(phi, phi)
     if c.information:
-        new = gain + (pp if c.lam2 == 1.0 else c.lam2 * pp)  # R' = R + lam2 phi phi^T
+        new = _outer(phi, phi)
+        if c.lam2 != 1.0:
+            new *= c.lam2
+        new += gain  # R' = R + lam2 phi phi^T
         K = np.empty_like(phi)
         for j in range(phi.shape[0]):  # K = R'^-1 phi by Cholesky (NaN if not PD)
             _, K[j], info = dposv(new[j], phi[j])
@@ -170,50 +172,65 @@ def update(
     `z` (J, m) and `phi` (J, n) are validated and finite; `W` (J, m, m) is the noise the
     MSEE factor carries, `R` the noise of this step (``scale * W``). Filters not
     `active` ((J,) bool, default all) keep their state (forgotten if `forget`).
+
+    With the MSEE on, N, theta and E are rows of one (J, n + 2m, n) array: one product
+    with phi gives :math:`N\\phi, \\Phi\\hat\\theta, E\\phi`, and one product of two thin
+    factors every update of the three (the new state's are views of it).
     """
-    innov = z - _col(s.theta, phi)  # x_tilde = z - Phi theta (eq. prediction)
     K, gain, denom = _rls_gain(_forget(s.gain, c) if forget else s.gain, phi, c)
-    theta = s.theta + _outer(innov, K)  # theta + x_tilde K^T (update_theta)
     N, E, ib, gb, nc, pos = s.N, s.E, s.innov, s.gains, s.n_changes, s.pos
     if N is None or E is None or ib is None or gb is None:
-        S = np.array(R)  # X_xx = W with the MSEE off
-    else:
-        Nphi = _col(N, phi)
-        qN = np.vecdot(phi, Nphi)  # phi^T N phi
-        e = _col(E, phi)  # e = E phi
-        S = qN[:, None, None] * W + _outer(e, e) + R  # X_xx = (phi^T N phi) W + e e^T + R
-        KN = _outer(K, Nphi)
-        N = N - (KN + KN.transpose(0, 2, 1)) + (qN + scale)[:, None, None] * _outer(K, K)
-        E = E - _outer(e, K)  # E - e K^T (+ dtheta below)
-        if c.drift:  # the change x_tilde K^T joins the window of the last n_w changes
-            ib, gb, nc, pos, dtheta = _push(ib, gb, nc, pos, innov, K)
-            E += dtheta
-    new = KronState(theta, gain, N, E, ib, gb, nc, pos, s.k + 1)
-    out = StepOutput(innov, S, K, denom)
+        innov = z - _col(s.theta, phi)  # x_tilde = z - Phi theta (eq. prediction)
+        theta = s.theta + _outer(innov, K)  # theta + x_tilde K^T (update_theta)
+        new = KronState(theta, gain, None, None, None, None, nc, pos, s.k + 1)
+        return _active(s, new, StepOutput(innov, np.array(R), K, denom), c, active, forget)
+    J, m, n = s.theta.shape
+    A = _rows(s, J, m, n)  # [N; theta; E]
+    h = _col(A, phi)  # [N phi; theta phi; E phi]
+    Nphi, e = h[:, :n], h[:, n + m :]  # e = E phi
+    innov = z - h[:, n : n + m]  # x_tilde = z - Phi theta (eq. prediction)
+    q = np.vecdot(phi, Nphi) + scale  # phi^T N phi + c
+    S = q[:, None, None] * W + _outer(e, e)  # X_xx = (phi^T N phi) W + e e^T + R (update_x)
+    v = (0.5 * q)[:, None] * K - Nphi  # N' = N + v K^T + K v^T (parameter error covariance)
+    w = ib.shape[1] if c.drift else 0
+    right = np.empty((J, 2 + w, n))  # rows: K, v, the window's gains
+    right[:, 0], right[:, 1] = K, v
+    left = np.zeros((J, n + 2 * m, 2 + w))
+    left[:, :n, 0], left[:, :n, 1], left[:, n : n + m, 0] = v, K, innov  # theta + x_tilde K^T
+    np.negative(e, out=left[:, n + m :, 0])  # E - e K^T (expectation of the error)
+    if w:  # the change x_tilde K^T joins the window; dtheta = its mean, added to E
+        ib, right[:, 2:] = ib.copy(), gb
+        if len(pos) == 1:  # one filter: slices (fancy indexing costs more than the maths)
+            p, full = int(pos[0]), min(int(nc[0]) + 1, w)
+            ib[:, p], right[:, p + 2] = innov, K
+            pos, nc = np.array([(p + 1) % w]), np.array([full])
+        else:
+            j = np.arange(J)
+            ib[j, pos], right[j, pos + 2] = innov, K
+            pos, nc = (pos + 1) % w, np.minimum(nc + 1, w)
+        gb = right[:, 2:]  # the new window's gains are rows of `right`
+        np.divide(ib.transpose(0, 2, 1), nc[:, None, None], out=left[:, n + m :, 2:])
+    A = A + left @ right
+    new = KronState(A[:, n : n + m], gain, A[:, :n], A[:, n + m :], ib, gb, nc, pos, s.k + 1)
+    return _active(s, new, StepOutput(innov, S, K, denom), c, active, forget)
+
+
+def _rows(s: KronState, J: int, m: int, n: int) -> FloatArray:
+    """N, theta and E as one (J, n + 2m, n) array: the one they are views of, or a copy."""
+    b: Any = getattr(s.N, "base", None)
+    ok = b is not None and s.theta.base is b and getattr(s.E, "base", None) is b
+    parts: Any = (s.N, s.theta, s.E)
+    return b if ok and b.shape == (J, n + 2 * m, n) else np.concatenate(parts, axis=1)
+
+
+def _active(
+    s: KronState, new: KronState, out: StepOutput, c: KronConstants, active: Any, forget: bool
+) -> tuple[KronState, StepOutput]:
+    """`new`, with the filters not `active` kept as they were (forgotten if `forget`)."""
     if active is None:
         return new, out
     old = s._replace(gain=_forget(s.gain, c)) if forget else s
     return _keep_inactive(old, new, np.asarray(active, dtype=bool)), out
-
-
-def _push(
-    ib: FloatArray, gb: FloatArray, nc: Any, pos: Any, innov: FloatArray, K: FloatArray
-) -> tuple[FloatArray, FloatArray, Any, Any, FloatArray]:
-    """The window with the change innov K^T in slot `pos`, and the mean of its filled
-    changes (the drift estimate), per filter."""
-    w = ib.shape[1]
-    ib, gb = ib.copy(), gb.copy()
-    if len(pos) == 1 or ((pos == pos[0]).all() and (nc == nc[0]).all()):  # in step (as usual)
-        p, c = int(pos[0]), min(int(nc[0]) + 1, w)
-        ib[:, p], gb[:, p] = innov, K
-        dtheta = np.matmul(ib[:, :c].transpose(0, 2, 1), gb[:, :c])
-        dtheta /= c
-        return ib, gb, np.full_like(nc, c), np.full_like(pos, (p + 1) % w), dtheta
-    rows = np.arange(len(pos))
-    ib[rows, pos], gb[rows, pos] = innov, K
-    pos, nc = (pos + 1) % w, np.minimum(nc + 1, w)
-    weight = (np.arange(w)[None, :] < nc[:, None]) / nc[:, None]
-    return ib, gb, nc, pos, (ib * weight[:, :, None]).transpose(0, 2, 1) @ gb
 
 
 def _keep_inactive(old: KronState, new: KronState, act: Any) -> KronState:
@@ -227,33 +244,31 @@ def _keep_inactive(old: KronState, new: KronState, act: Any) -> KronState:
     return KronState(*parts)
 
 
-def gain_health(gain: FloatArray, information: bool) -> Any:
-    """Per filter: whether F is still far from overflowing after a time update (None:
-    all are, as with stabilised forgetting, which keeps F <= F0)."""
+def gain_health(gain: FloatArray, information: bool, scale: float = 1.0) -> Any:
+    """Per filter: whether F (times `scale`: 1 / lam1 before the time update) is still far
+    from overflowing (None: all are, as with stabilised forgetting, which keeps F <= F0)."""
     if information:
         return None
-    return np.einsum("jii->j", gain) < GAIN_LIMIT  # False for NaN too
+    return np.einsum("jii->j", gain) * scale < GAIN_LIMIT  # False for NaN too
 
 
 def health(new: KronState, out: StepOutput, phi: FloatArray) -> tuple[Any, str]:
     """Per filter: whether the step failed its health check, and the first reason.
 
     A positive, finite RLS denominator; a finite forecast covariance; a finite next
-    forecast at the same features (so a finite innovation and theta); a finite MSEE (the
-    trace of N, the new E phi). One sum per filter tests them all
-    (a sum is finite only if every term is; an overflow of finite terms counts as a
-    failure, and log d is finite only for 0 < d < inf); the reason is looked for only
-    when a filter failed. Call it under ``np.errstate(over, invalid, divide="ignore")``.
-    The compiled kernel checks these and the innovation as well.
+    forecast at the same features (so a finite innovation and theta); a finite MSEE (N
+    phi, E phi). One sum per filter tests them all (a sum is finite only if every term
+    is; an overflow of finite terms counts as a failure, and log d is finite only for
+    0 < d < inf); the reason is looked for only when a filter failed. Call it under
+    ``np.errstate(over, invalid, divide="ignore")``. The compiled kernel checks these and
+    the innovation as well.
     """
     d = out.denom
-    total = np.log(d) + _col(new.theta, phi).sum(axis=1) + out.S.sum(axis=(1, 2))
-    if new.N is not None and new.E is not None:
-        e = _col(new.E, phi)
-        total += np.einsum("jii->j", new.N) + np.vecdot(e, e)
+    ahead = _col(new.theta, phi) if new.N is None else _col(_rows(new, *new.theta.shape), phi)
+    total = np.log(d) + ahead.sum(axis=1) + out.S.sum(axis=(1, 2))
+    if np.isfinite(total.sum()):
+        return np.zeros(len(d), dtype=bool), ""
     bad = ~np.isfinite(total)
-    if not bad.any():
-        return bad, ""
 
     def _finite_rows(a: FloatArray) -> Any:  # the sum of each filter's entries is finite
         return np.isfinite(a.reshape(a.shape[0], -1).sum(axis=1))
