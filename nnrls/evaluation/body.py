@@ -10,8 +10,11 @@ BodyRLSPredictor`) has its settings chosen by cross-validation grouped by trial 
 training trials only: a network per fold trained on the fold's training trials, every
 adaptation setting of :data:`BODY_GRID` run on the fold's held-out trials, the setting
 with the lowest MPJPE over the folds chosen, and the per-horizon calibration scales taken
-from the chosen setting's held-out forecasts. The network of the test run is trained on
-all training trials.
+from the chosen setting's held-out forecasts, as is the step of the online calibration
+and its first phase of a trial (:func:`~nnrls.predictors.body_conformal.choose_step`:
+the step of :data:`ACI_STEPS` and phase of :data:`ACI_EARLY_S` whose replay on those
+forecasts comes closest to 0.95 at its worst lead, in the first second of the trials and
+after it). The network of the test run is trained on all training trials.
 
 Scores (rows of ``results.csv`` with a ``joint`` column: a joint group or ``all``):
 ``mpjpe_cm`` (mean per-joint position error, cm), ``msee_cm2`` (mean squared error per
@@ -45,24 +48,19 @@ from ..predictors.body import (
     body_windows,
     smooth_body,
 )
-from ..predictors.body_conformal import BodyConformalPredictor
+from ..predictors.body_conformal import BodyConformalPredictor, choose_step
 from ..predictors.body_kinematic import BodyConstantVelocity, BodyKalmanCV, BodyZeroVelocity
 from ..training import __version__
 from .methods import BACKEND
 from .selection import ACI_STEP, GRID, QUICK_GRID, Adaptation, candidate_config, save_selection
 
-__all__ = [
-    "BODY_DATASETS",
-    "BODY_METHODS",
-    "BodySelection",
-    "body_folds",
-    "body_network",
-    "build_body_method",
-    "load_body",
-    "score_body",
-    "select_body",
-]
+__all__ = ["ACI_STEPS", "BODY_DATASETS", "BODY_METHODS", "BodySelection", "body_folds",
+           "body_network", "build_body_method", "load_body", "score_body",
+           "select_body"]  # fmt: skip
 
+#: The online calibration's steps, and its first phase of a trial (seconds; 0: none),
+#: that the whole-body selection replays on its folds; the phase its gap is scored in.
+ACI_STEPS, ACI_EARLY_S, ACI_PHASE_S = (0.02, 0.05), (0.0, 0.5, 1.0), 1.0
 #: Whole-body data sets of ``nnrls evaluate``.
 BODY_DATASETS = ("cmu-body", "bandai-body")
 #: Their frame rates and joint groups.
@@ -211,6 +209,8 @@ class BodySelection:
     adaptation: Adaptation
     scales: tuple[float, ...]
     rows: tuple[dict[str, Any], ...]
+    aci_step: float = ACI_STEP  #: the online calibration's step, chosen on the folds too
+    aci_early: int = 0  #: and its first phase of a trial, in frames
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -218,7 +218,9 @@ class BodySelection:
     @classmethod
     def from_json(cls, text: str) -> BodySelection:
         d = json.loads(text)
-        return cls(Adaptation(**d["adaptation"]), tuple(d["scales"]), tuple(d["rows"]))
+        rows, step = tuple(d["rows"]), float(d.get("aci_step", ACI_STEP))
+        return cls(Adaptation(**d["adaptation"]), tuple(d["scales"]), rows, step,
+                   int(d.get("aci_early", 0)))  # fmt: skip
 
 
 def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: Any) -> Path:
@@ -284,7 +286,13 @@ def choose_setting(
     d2 = np.concatenate([_maha2(r, n_leads) for r in held[best]])
     scales = np.clip(np.quantile(d2, 0.95, axis=0) / chi2_quantile(0.95, 3), 1e-6, 1e6)
     rows = [{**r, "chosen": r["candidate"] == f"{candidate} {best.label}"} for r in rows]
-    sel = BodySelection(best, tuple(float(s) for s in scales), tuple(rows))
+    fps = BODY_RATES.get(train.name, 30.0)  # the online calibration's step and phases
+    opts = [(g, round(e * fps)) for e in ACI_EARLY_S for g in ACI_STEPS]
+    aci, gap = choose_step(held[best], opts, scales, phases=round(ACI_PHASE_S * fps))
+    rows += [{"dataset": train.name, "fold": "all", "metric": "coverage_gap", "value": v,
+              "candidate": f"{candidate} {best.label} aci step {g:g} early {e}",
+              "chosen": (g, e) == aci} for (g, e), v in gap.items()]  # fmt: skip
+    sel = BodySelection(best, tuple(float(s) for s in scales), tuple(rows), *aci)
     if path is not None:
         save_selection(Path(path), sel)
     return sel
@@ -323,19 +331,15 @@ def build_body_method(
         pred.name = "nn-static"
         return pred
     if method == "rls-paa-cv":  # calibrated online, per joint and lead (as mix-cv is)
-        return BodyConformalPredictor(
-            rls_predictor(net, selection.adaptation, train, scales=selection.scales),
-            gamma=ACI_STEP,
-        )
+        pred = rls_predictor(net, selection.adaptation, train, scales=selection.scales)
+        return BodyConformalPredictor(pred, gamma=selection.aci_step, early=selection.aci_early)
     raise ValueError(f"unknown whole-body method {method!r}; choose from {list(BODY_METHODS)}")
 
 
 def score_body(
-    results: list[BodyForecast],
-    joints: tuple[str, ...],
-    horizon: int | None = None,
+    results: list[BodyForecast], joints: tuple[str, ...], horizon: int | None = None,
     joint_groups: dict[str, tuple[str, ...]] | None = None,
-) -> list[dict[str, Any]]:
+) -> list[dict[str, Any]]:  # fmt: skip
     """Rows ``{horizon, joint, metric, value}``: MPJPE, MSEE and coverage per lead time
     (the forecasts' ``leads``; `horizon` is not used) and overall, for each joint group
     (default :data:`~nnrls.data.body.JOINT_GROUPS`) and the whole body."""
@@ -373,8 +377,7 @@ def score_body(
 def _maha2_full(r: BodyForecast, horizon: int) -> FloatArray:
     K, J, _ = r.errors.shape
     out = np.full((K, J, horizon), np.nan)
-    e = r.errors[r.valid]
-    C = r.covs[r.valid]
+    e, C = r.errors[r.valid], r.covs[r.valid]
     for h in range(horizon):
         out[r.valid, h] = log_pdf_batch(e[:, 3 * h : 3 * h + 3], C[:, h]).maha2
     return out
@@ -392,13 +395,9 @@ def _selection_task(
 
 
 def _method_task(
-    method: str,
-    net: Any,
-    train: BodySet,
-    test: BodySet,
-    selection: BodySelection | None,
+    method: str, net: Any, train: BodySet, test: BodySet, selection: BodySelection | None,
     seed: int,
-) -> tuple[list[dict[str, Any]], list[BodyForecast]]:
+) -> tuple[list[dict[str, Any]], list[BodyForecast]]:  # fmt: skip
     from .body_simlpe import scoring_history
 
     pred = build_body_method(method, net, train, selection, seed=seed)

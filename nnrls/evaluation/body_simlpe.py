@@ -34,7 +34,7 @@ from ..predictors.simlpe import SiMLPePredictor, SiMLPeRLSPredictor, SiMLPeWeigh
 from ..training_simlpe import SIMLPE_CODE, SiMLPeConfig, __version__, train_simlpe_cached
 from .body import BodySelection, body_folds, cached_body_selection, choose_setting, take_of
 from .methods import BACKEND
-from .selection import ACI_STEP, Adaptation
+from .selection import Adaptation
 
 __all__ = [
     "SIMLPE_CONFIG",
@@ -165,7 +165,7 @@ def build_simlpe_method(
         if selection is None:
             raise ValueError("simlpe-rls needs its selection")
         pred = simlpe_rls(weights, selection.adaptation, train, scales=selection.scales)
-        return BodyConformalPredictor(pred, gamma=ACI_STEP)  # as rls-paa-cv
+        return BodyConformalPredictor(pred, gamma=selection.aci_step, early=selection.aci_early)
     raise ValueError(f"unknown siMLPe method {method!r}; choose from {list(SIMLPE_METHODS)}")
 
 

@@ -33,7 +33,7 @@ COLUMNS = ["seed", "dataset", "method", "protocol", "horizon", "axis", "metric",
 FILE_COLUMNS = [*COLUMNS[:6], "joint", *COLUMNS[6:]]
 #: The planning lead times of the default study (milliseconds) and its data sets.
 PLANNING_MS = (100.0, 250.0, 500.0, 1000.0)
-PLANNING_DATASETS = ("kinect", "cmu", "bandai", "bandai-body")
+PLANNING_DATASETS = ("kinect", "cmu", "bandai", "bandai-body", "cmu-body")
 #: The methods of the planning table (the recommended ones and every baseline that runs
 #: at sparse lead times).
 PLANNING_METHODS = ("mix-cv", "rls-paa-cv", "nn-static", "rls-linear", "kalman-cv",

@@ -41,6 +41,7 @@ from ..data.glitches import mark_glitches
 from ..data.windows import lead_frames, leads_from_ms
 from ..predictors import PROTOCOLS
 from .body import BODY_DATASETS, BODY_METHODS, run_body
+from .body_simlpe import SIMLPE_METHODS
 from .estimate import CostBook, estimate_seconds, format_minutes, record
 from .method_runs import frame_rate, method_task
 from .methods import (
@@ -208,6 +209,7 @@ def evaluate(
     if clash:
         raise ValueError(f"extra_methods must not reuse built-in names: {clash}")
     meths = list(methods or DEFAULT_METHODS) + list(extra)
+    body_extra = [] if methods else list(SIMLPE_METHODS)  # the whole body's own defaults
     seed_list = tuple(int(s) for s in (seeds if seeds else [seed]))
     N = int(n_past)
     leads_h = lead_frames(int(horizon))
@@ -320,19 +322,21 @@ def evaluate(
         planned = _planned(keys, sets, cold, meths_of, wanted, wants_cv, set_name)
         plan_names = [n for n in PLANNING_DATASETS if n in names + body_names]
         any_cold = any(cold.values()) if cold else True
-        planned += _book_stages(body_names, seed_list, any_cold, meths, "horizon")
+        planned += _book_stages(body_names, seed_list, any_cold, meths + body_extra, "horizon")
         if planning_ms is not None:
             plan_m = [m for m in meths if m in PLANNING_METHODS or m in BODY_METHODS]
-            planned += _book_stages(plan_names, seed_list, any_cold, plan_m, "planning")
+            planned += _book_stages(plan_names, seed_list, any_cold, plan_m + body_extra,
+                                    "planning")  # fmt: skip
         book = CostBook.load()
         guess = estimate_seconds(planned, quick=quick, jobs=jobs, body=body_names, book=book)
         where = "shipped with nnrls" if book.source == "reference" else "measured on this machine"
         n_cold = sum(cold.values())
         basis = f"from stage costs {where}" if math.isfinite(guess) else "no stage costs " \
             "measured for a run like this yet"  # fmt: skip
+        made = f"networks and selections to make for {n_cold} of " \
+            f"{_n(len(cold), 'one-joint data set')}, " if cold else ""  # fmt: skip
         log(f"estimated time: {format_minutes(guess) if math.isfinite(guess) else 'unknown'} "
-            f"(networks and selections to make for {n_cold} of {_n(len(cold), 'data set')}, "
-            f"{_n(len(planned), 'stage')}, --jobs {jobs}; {basis})")  # fmt: skip
+            f"({made}{_n(len(planned), 'stage')}, --jobs {jobs}; {basis})")  # fmt: skip
     net_out = run_tasks(
         _network_or_candidate,
         [("paper", t) for t in net_tasks] + [("candidate", t[3]) for t in cand_tasks],
@@ -425,7 +429,7 @@ def evaluate(
     out.calibration = pd.DataFrame(calib)
     out.per_trial = pd.DataFrame(sums)
     # ---- the whole body (its own stages: networks, selection, methods)
-    body_methods = [m for m in meths if m in BODY_METHODS]
+    body_methods = [m for m in meths if m in BODY_METHODS] + body_extra
     for bname in body_names if body_methods else []:
         try:
             got = run_body(seed_list, body_methods, quick=quick, n_folds=n_folds,
@@ -449,6 +453,7 @@ def evaluate(
     # ---- the planning lead times (a second study on the data sets that have them)
     plan = [n for n in PLANNING_DATASETS if n in names + body_names and n not in out.skipped]
     plan_methods = [m for m in meths if m in PLANNING_METHODS or m in BODY_METHODS]
+    plan_methods += body_extra if plan_methods and set(plan) & set(body_names) else []
     if planning_ms is not None and plan and plan_methods:
         log(f"planning lead times {[f'{v:g} ms' for v in planning_ms]} on {', '.join(plan)}")
         out.planning = evaluate(

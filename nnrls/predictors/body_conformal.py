@@ -17,15 +17,15 @@ across trials (``reset="keep"``, the default).
 from __future__ import annotations
 
 import copy
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
 from .._validation import FloatArray, check_choice
-from .body import BodyPredictor
+from .body import BodyForecast, BodyPredictor
 from .conformal import ConformalCalibrator, squared_radii
 
-__all__ = ["BodyConformalPredictor"]
+__all__ = ["BodyConformalPredictor", "choose_step", "replay_coverage"]
 
 
 class BodyConformalPredictor(BodyPredictor):
@@ -43,6 +43,11 @@ class BodyConformalPredictor(BodyPredictor):
         Scores per joint and lead the quantile is taken over.
     reset : {"keep", "trial"}, default "keep"
         Keep the calibration across trials, or restart it at each trial.
+    early : int, default 0
+        The forecasts of the first `early` frames of every trial are calibrated apart
+        from the others (a second calibrator per joint and lead: conformal calibration
+        conditional on the phase of the trial, Mondrian style), because the first frames
+        of a trial are forecast worse than the rest; 0: one calibration for every frame.
 
     Examples
     --------
@@ -67,9 +72,14 @@ class BodyConformalPredictor(BodyPredictor):
         gamma: float = 0.005,
         window: int | None = 1000,
         reset: Literal["keep", "trial"] = "keep",
+        early: int = 0,
     ) -> None:
         if not isinstance(base, BodyPredictor):
             raise TypeError(f"base must be a BodyPredictor, got {type(base).__name__}")
+        if isinstance(early, bool) or not isinstance(early, int | np.integer) or early < 0:
+            raise ValueError(f"early must be an integer >= 0 (frames), got {early!r}")
+        self.early = int(early)
+        self._first: int | None = None
         super().__init__(n_past=base.n_past, horizon=base.leads)
         self.base = copy.deepcopy(base)
         self.reset = check_choice("reset", reset, self._choices["reset"])
@@ -79,15 +89,15 @@ class BodyConformalPredictor(BodyPredictor):
         self.name = base.name
         self.min_history = base.min_history
         self.imputes = base.imputes
-        self._issued: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._issued: dict[int, tuple[FloatArray, FloatArray, FloatArray, int]] = {}
 
     def _start(self, label: int, n_joints: int) -> None:
-        L = self.n_leads
+        n = n_joints * self.n_leads * (2 if self.early else 1)  # (phase,) joint, lead
         cal = self.calibrator
-        if cal is None or cal.n_leads != n_joints * L or self.reset == "trial":
-            self.calibrator = ConformalCalibrator(n_joints * L, **self._options)  # type: ignore[arg-type]
+        if cal is None or cal.n_leads != n or self.reset == "trial":
+            self.calibrator = ConformalCalibrator(n, **self._options)  # type: ignore[arg-type]
         self.base._start(label, n_joints)
-        self._issued = {}
+        self._issued, self._first = {}, None
 
     def _observe(self, k: int, P: FloatArray, seen: np.ndarray) -> None:
         self.base._observe(k, P, seen)
@@ -102,14 +112,14 @@ class BodyConformalPredictor(BodyPredictor):
             got = self._issued.get(k - h)
             if got is None:
                 continue
-            mean, blocks, scale = got
+            mean, blocks, scale, off = got
             e = P[k] - mean[:, 3 * li : 3 * li + 3]  # (J, 3)
             ok = seen[k] & np.isfinite(e).all(axis=1) & np.isfinite(blocks[:, li]).all(axis=(1, 2))
             j = np.flatnonzero(ok)
             if not j.size:
                 continue
             d2 = squared_radii(e[j], blocks[j, li])
-            rows += (j * L + li).tolist()
+            rows += (off + j * L + li).tolist()
             scores += d2.tolist()
             issued += scale[j, li].tolist()
         if rows:
@@ -121,6 +131,95 @@ class BodyConformalPredictor(BodyPredictor):
         cal = self.calibrator
         if cal is None:  # pragma: no cover - set by _start
             raise ValueError("call run_trial")
-        scale = cal.scales.reshape(-1, self.n_leads).copy()  # (J, L)
-        self._issued[k] = (mean, blocks, scale)
+        self._first = k if self._first is None else self._first
+        JL = blocks.shape[0] * self.n_leads
+        off = JL if self.early and k - self._first < self.early else 0  # the trial's phase
+        scale = cal.scales[off : off + JL].reshape(-1, self.n_leads).copy()  # (J, L)
+        self._issued[k] = (mean, blocks, scale, off)
         return mean, blocks * scale[:, :, None, None]
+
+
+def replay_coverage(
+    runs: list[list[BodyForecast]],
+    gamma: float,
+    warm_start: Any = 1.0,
+    level: float = 0.95,
+    window: int | None = 1000,
+    early: int = 0,
+    phases: int = 0,
+) -> FloatArray:
+    """Coverage per lead time that :class:`BodyConformalPredictor` (step `gamma`, `early`)
+    would give around forecasts already made by its base: the calibration replayed, each
+    forecast scored when its target arrives, h frames after it was issued.
+
+    `runs` are lists of one base's forecasts of consecutive trials (the calibration kept
+    across the trials of a run, as ``reset="keep"`` does; a new one for each run, e.g. a
+    validation fold); `warm_start` (L,) the base's scale per lead. The scores are those of
+    the valid rows (every joint's window and targets observed). With `phases` > 0 the
+    result is (2, L): the coverage of the first `phases` frames of the trials, and of the
+    others.
+
+    Examples
+    --------
+    >>> from nnrls.predictors.body_kinematic import BodyConstantVelocity
+    >>> rng = np.random.default_rng(0)
+    >>> P = np.cumsum(rng.normal(0, 0.01, (800, 3, 3)), axis=0)
+    >>> res = BodyConstantVelocity(horizon=2, cov=1e-6 * np.eye(6)).run_trial(P)
+    >>> np.round(replay_coverage([[res]], gamma=0.02), 2)
+    array([0.95, 0.95])
+    """
+    leads = runs[0][0].leads
+    L = len(leads)
+    hits = np.zeros((2, L))
+    counts = np.zeros((2, L))
+    chi2 = ConformalCalibrator(1, level=level).chi2
+    for run in runs:
+        J = run[0].valid.shape[1]
+        n = (2 if early else 1) * J
+        warm = np.tile(np.broadcast_to(np.asarray(warm_start, dtype=float), (L,)), n)
+        cal = ConformalCalibrator(n * L, level=level, gamma=gamma, window=window,
+                                  warm_start=warm)  # fmt: skip
+        for r in run:
+            K, valid = len(r.valid), r.valid
+            e = r.errors.reshape(K, J, L, 3)
+            d2 = np.full((K, J, L), np.nan)
+            d2[valid] = squared_radii(e[valid].reshape(-1, 3), r.covs[valid].reshape(-1, 3, 3)
+                                      ).reshape(-1, L)  # fmt: skip
+            issued = np.empty((K, J, L))
+            off = np.where(np.arange(K) < early, J * L, 0)  # the phase of each forecast
+            for i in range(K):
+                rows: list[int] = []
+                scores: list[float] = []
+                scale: list[float] = []
+                for li, h in enumerate(leads):
+                    if i >= h:
+                        j = np.flatnonzero(valid[i - h])
+                        rows += (off[i - h] + j * L + li).tolist()
+                        scores += d2[i - h, j, li].tolist()
+                        scale += issued[i - h, j, li].tolist()
+                if rows:
+                    cal._update(rows, scores, scale)
+                issued[i] = cal.scales[off[i] : off[i] + J * L].reshape(J, L)
+            inside = (d2 <= issued * chi2) & valid[:, :, None]
+            first = np.arange(K) < phases
+            for p, part in enumerate((first, ~first)):
+                hits[p] += inside[part].sum(axis=(0, 1))
+                counts[p] += valid[part].sum()
+    out: FloatArray = hits / np.maximum(counts, 1)
+    if phases:
+        return out
+    total: FloatArray = hits.sum(axis=0) / np.maximum(counts.sum(axis=0), 1)
+    return total
+
+
+def choose_step(
+    runs: list[list[BodyForecast]], options: Any, warm_start: Any = 1.0, level: float = 0.95,
+    phases: int = 0,
+) -> tuple[tuple[float, int], dict[tuple[float, int], float]]:  # fmt: skip
+    """The ``(gamma, early)`` of `options` whose :func:`replay_coverage` on `runs` comes
+    closest to `level` at its worst lead time (and, with `phases`, in its worse phase of
+    the trials: the first `phases` frames, or the others), the first of equals; and each
+    option's worst gap."""
+    gap = {(float(g), int(e)): float(np.abs(replay_coverage(runs, g, warm_start, level,
+           early=e, phases=phases) - level).max()) for g, e in options}  # fmt: skip
+    return min(gap, key=lambda o: gap[o]), gap

@@ -150,3 +150,32 @@ def test_a_users_data_set_gets_its_table_row_and_too_few_trials_are_refused() ->
     with pytest.raises(ValueError, match="at least 3"):
         evaluate([], ["const-velocity"], ["causal"], quick=True, data={"two": two},
                  progress=False, log=None)  # fmt: skip
+
+
+def test_the_estimate_of_a_whole_body_run_does_not_count_one_joint_sets() -> None:
+    from ..conftest import require_data_dir
+
+    require_data_dir()
+    lines: list[str] = []
+    evaluate(["cmu-body"], ["const-velocity"], ["causal"], quick=True, progress=False,
+             log=lambda *a: lines.append(" ".join(map(str, a))))  # fmt: skip
+    est = [ln for ln in lines if ln.startswith("estimated time:")]
+    assert len(est) == 1 and "data set" not in est[0], est  # was "for 0 of 0 data sets"
+
+
+def test_the_default_whole_body_run_has_simlpe_rows_and_cmu_body_lead_times() -> None:
+    """Issue 21: siMLPe and its adaptive last layer are rows of the default run, and
+    ``cmu-body`` is in the planning study (1000 ms = 120 frames at 120 Hz)."""
+    from ..conftest import require_data_dir
+
+    require_data_dir()
+    from nnrls.evaluation.results import PLANNING_MS
+
+    res = evaluate(["cmu-body"], None, ["causal"], quick=True, progress=False, log=None,
+                   planning_ms=PLANNING_MS)  # fmt: skip
+    body = res.body_results()
+    assert {"simlpe", "simlpe-rls", "rls-paa-cv", "zero-velocity"} <= set(body.method)
+    assert res.planning is not None
+    plan = res.planning.body_results()
+    assert set(plan.dataset) == {"cmu-body"} and {"simlpe", "simlpe-rls"} <= set(plan.method)
+    assert sorted(plan.lead_ms.dropna().unique()) == [100.0, 250.0, 500.0, 1000.0]

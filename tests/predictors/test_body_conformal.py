@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from nnrls.predictors.body_conformal import BodyConformalPredictor
-from nnrls.predictors.body_kinematic import BodyConstantVelocity
+from nnrls.predictors.body_conformal import BodyConformalPredictor, replay_coverage
+from nnrls.predictors.body_kinematic import BodyConstantVelocity, BodyZeroVelocity
 
 
 def stream(T: int, J: int, seed: int = 0) -> np.ndarray:
@@ -80,3 +80,52 @@ def test_pickles_and_refuses_bad_options() -> None:
         BodyConformalPredictor(base, reset="never")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="gamma"):
         BodyConformalPredictor(base, gamma=0.0)
+
+
+@pytest.mark.parametrize(("gamma", "early"), [(0.005, 0), (0.05, 0), (0.02, 25)])
+def test_the_replay_gives_the_coverage_of_the_wrapper_run_online(gamma: float, early: int) -> None:
+    """The replay on the raw base's forecasts (several trials, the calibration kept) gives
+    the coverage the wrapper gets online, lead by lead; scored externally (scipy)."""
+
+    trials = [stream(T, 3, seed=s) for s, T in ((2, 300), (3, 40), (4, 500))]
+    base = BodyZeroVelocity(horizon=(1, 4, 9), cov=1e-4 * np.eye(9))  # 1 cm: too small
+    cp = BodyConformalPredictor(base, gamma=gamma, early=early)
+    online = [cp.run_trial(P) for P in trials]
+    raw = [base.run_trial(P) for P in trials]
+    want = np.concatenate([covered_rows(r) for r in online]).mean(axis=0)
+    got = replay_coverage([raw], gamma=gamma, early=early)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    by_phase = replay_coverage([raw], gamma=gamma, early=early, phases=30)
+    first = np.concatenate([covered_rows(r, rows=slice(0, 30)) for r in online]).mean(axis=0)
+    np.testing.assert_allclose(by_phase[0], first, atol=1e-12)
+    other = replay_coverage([raw], gamma=0.3)  # the step matters: not a trivial agreement
+    assert np.abs(other - want).max() > 1e-3
+
+
+def covered_rows(res, rows=slice(None)):  # type: ignore[no-untyped-def]
+    """(valid rows, L) whether each valid target is inside its issued ellipsoid."""
+    K, J, L = res.covs.shape[:3]
+    e = (res.targets - res.means).reshape(K, J, L, 3)
+    d2 = np.einsum("kjli,kjli->kjl", e, np.linalg.solve(res.covs, e[..., None])[..., 0])
+    return (d2 <= chi2.ppf(0.95, 3))[rows][res.valid[rows]]
+
+
+def test_the_first_frames_of_a_trial_are_calibrated_apart_with_early() -> None:
+    """Trials whose first 40 frames are five times noisier: one calibration for every
+    frame under-covers them; a calibration of their own (``early=40``) covers them."""
+    g = np.random.default_rng(5)
+    trials = []
+    for _ in range(12):
+        steps = g.normal(size=(200, 2, 3)) * 0.01
+        steps[:40] *= 5.0
+        trials.append(np.cumsum(steps, axis=0))
+    base = BodyZeroVelocity(horizon=(1,), cov=1e-4 * np.eye(3))
+    first = {}
+    for early in (0, 40):
+        cp = BodyConformalPredictor(base, gamma=0.05, early=early)
+        first[early] = np.concatenate(
+            [covered_rows(cp.run_trial(P), rows=slice(0, 37)) for P in trials]
+        ).mean()
+    assert first[0] < 0.85 and abs(first[40] - 0.95) < 0.03, first
+    with pytest.raises(ValueError, match="early"):
+        BodyConformalPredictor(base, early=-1)

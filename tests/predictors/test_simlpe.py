@@ -182,6 +182,7 @@ def test_selection_chooses_from_the_grid(rng: np.random.Generator) -> None:
                        5, LEADS)  # fmt: skip
         nets[f] = train_simlpe(P, Y, LEADS, TINY)
     from nnrls.evaluation import body_simlpe
+    from nnrls.evaluation.body import ACI_STEPS
 
     old = dict(body_simlpe.SIMLPE_HISTORY)
     body_simlpe.SIMLPE_HISTORY["synthetic-body"] = 5
@@ -192,7 +193,9 @@ def test_selection_chooses_from_the_grid(rng: np.random.Generator) -> None:
         body_simlpe.SIMLPE_HISTORY.update(old)
     assert sel.adaptation in body_simlpe.QUICK_GRID
     assert len(sel.scales) == 3 and all(s > 0 for s in sel.scales)
-    assert sum(r["chosen"] for r in sel.rows) == 2
+    assert sum(r["chosen"] for r in sel.rows if r["metric"] == "mpjpe_cm") == 2
+    assert sum(r["chosen"] for r in sel.rows if r["metric"] == "coverage_gap") == 1
+    assert sel.aci_step in ACI_STEPS and sel.aci_early >= 0
 
 
 def test_simlpe_on_a_real_bandai_trial(data_dir: Path) -> None:
