@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from nnrls.predictors.body import BodyForecast
 from nnrls.predictors.body_conformal import BodyConformalPredictor, replay_coverage
 from nnrls.predictors.body_kinematic import BodyConstantVelocity, BodyZeroVelocity
 
@@ -102,12 +103,13 @@ def test_the_replay_gives_the_coverage_of_the_wrapper_run_online(gamma: float, e
     assert np.abs(other - want).max() > 1e-3
 
 
-def covered_rows(res, rows=slice(None)):  # type: ignore[no-untyped-def]
+def covered_rows(res: BodyForecast, rows: slice = slice(None)) -> np.ndarray:
     """(valid rows, L) whether each valid target is inside its issued ellipsoid."""
     K, J, L = res.covs.shape[:3]
     e = (res.targets - res.means).reshape(K, J, L, 3)
     d2 = np.einsum("kjli,kjli->kjl", e, np.linalg.solve(res.covs, e[..., None])[..., 0])
-    return (d2 <= chi2.ppf(0.95, 3))[rows][res.valid[rows]]
+    inside: np.ndarray = (d2 <= chi2.ppf(0.95, 3))[rows][res.valid[rows]]
+    return inside
 
 
 def test_the_first_frames_of_a_trial_are_calibrated_apart_with_early() -> None:
