@@ -237,8 +237,8 @@ def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: A
     spec = {"data": h.hexdigest(), "folds": n_folds, "quick": quick, "seed": seed, "by": "take",
             "dims": dkey, "grid": [asdict(a) for a in _grid(quick)],
             "windows": MAX_WINDOWS, "v": __version__,
-            "code": code_hash(*TRAINING_CODE, "evaluation/body.py",
-                              "predictors/body.py")}  # fmt: skip
+            "code": code_hash(*TRAINING_CODE, "evaluation/body.py", "predictors/body.py",
+                              "predictors/body_conformal.py")}  # fmt: skip
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
     return cache_dir() / "selection" / f"{train.name}-{key}.json"
 

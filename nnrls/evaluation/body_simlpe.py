@@ -150,7 +150,8 @@ def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, leads: 
             "leads": list(lead_frames(leads)), "grid": [asdict(a) for a in _grid(quick)],
             "config": asdict(SIMLPE_QUICK if quick else SIMLPE_CONFIG),
             "history": scoring_history(train.name), "v": __version__,
-            "code": code_hash(*TRAINING_CODE, *SIMLPE_CODE, _CODE_FILE)}  # fmt: skip
+            "code": code_hash(*TRAINING_CODE, *SIMLPE_CODE, _CODE_FILE, "evaluation/body.py",
+                              "predictors/body_conformal.py")}  # fmt: skip
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
     return cache_dir() / "selection" / f"simlpe-{train.name}-{key}.json"
 

@@ -322,9 +322,8 @@ class RLSPAAFilter(KronAttributes):
         observed this step. Any invalid argument raises before the state changes.
         """
         if z is None:
-            self._t.post = self._t.state
-            self._t.out, self._t.ll = None, None
-            self._t.z = np.full((self._J, self._m), np.nan)
+            t = self._t
+            t.post, t.out, t.ll, t.z = t.state, None, None, np.full((self._J, self._m), np.nan)
             return
         zz, pp, act = self._inputs(z, phi, mask)
         RR, c = (self._W, 1.0) if R is None else self._noise(R)

@@ -124,6 +124,7 @@ class KronAttributes(Likelihoods):
                 raise ValueError(f"config.{name} cannot change after construction")
         if value.backend == "compiled":
             kernel.require()
+        self._prior_state()  # the last step's prior, made with the settings it ran with
         self._config, self._c = value, self._constants(value, self._c.R0)
 
     lam1 = _option("lam1", r"Forgetting factor :math:`\lambda_1` (assignment is validated).", True)

@@ -155,9 +155,12 @@ def replay_coverage(
     `runs` are lists of one base's forecasts of consecutive trials (the calibration kept
     across the trials of a run, as ``reset="keep"`` does; a new one for each run, e.g. a
     validation fold); `warm_start` (L,) the base's scale per lead. The scores are those of
-    the valid rows (every joint's window and targets observed). With `phases` > 0 the
-    result is (2, L): the coverage of the first `phases` frames of the trials, and of the
-    others.
+    the valid rows (every joint's window and targets observed), which are what the
+    wrapper is scored on; a new skeleton restarts the calibration, as in the wrapper. The
+    replay is exact on complete data; with missing frames it approximates the wrapper,
+    which also learns from the targets of forecasts whose window had a gap (under the
+    base's block before it was widened for the gap). With `phases` > 0 the result is
+    (2, L): the coverage of the first `phases` frames of the trials, and of the others.
 
     Examples
     --------
@@ -174,12 +177,13 @@ def replay_coverage(
     counts = np.zeros((2, L))
     chi2 = ConformalCalibrator(1, level=level).chi2
     for run in runs:
-        J = run[0].valid.shape[1]
-        n = (2 if early else 1) * J
-        warm = np.tile(np.broadcast_to(np.asarray(warm_start, dtype=float), (L,)), n)
-        cal = ConformalCalibrator(n * L, level=level, gamma=gamma, window=window,
-                                  warm_start=warm)  # fmt: skip
+        cal, J = None, 0
         for r in run:
+            if cal is None or r.valid.shape[1] != J:  # a new run, or a new skeleton
+                J, n = r.valid.shape[1], (2 if early else 1) * r.valid.shape[1]
+                warm = np.tile(np.broadcast_to(np.asarray(warm_start, dtype=float), (L,)), n)
+                cal = ConformalCalibrator(n * L, level=level, gamma=gamma, window=window,
+                                          warm_start=warm)  # fmt: skip
             K, valid = len(r.valid), r.valid
             e = r.errors.reshape(K, J, L, 3)
             d2 = np.full((K, J, L), np.nan)

@@ -225,3 +225,19 @@ def test_options_are_one_config() -> None:
         RLSPAAConfig(drift="False")  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="F0 must be real"):
         RLSPAAConfig(F0=np.array([1 + 1j, 1]))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_the_prior_of_a_step_keeps_the_settings_it_ran_with(backend: str) -> None:
+    """After a fused step the prior is made when read: a change of lam1 afterwards must
+    not change it (the review of the fused time update found it did)."""
+    g = np.random.default_rng(0)
+    data = [(g.normal(size=2), g.normal(size=3)) for _ in range(5)]
+    a, b = (RLSPAAFilter(3, 2, lam1=0.99, backend=backend) for _ in range(2))
+    for f in (a, b):
+        for z, phi in data:
+            f.step(z, phi)
+    want = a.gain_prior.copy(), a.P_prior.copy()
+    b.lam1 = 0.5
+    np.testing.assert_array_equal(b.gain_prior, want[0])
+    np.testing.assert_array_equal(b.P_prior, want[1])

@@ -131,3 +131,16 @@ def test_the_first_frames_of_a_trial_are_calibrated_apart_with_early() -> None:
     assert first[0] < 0.85 and abs(first[40] - 0.95) < 0.03, first
     with pytest.raises(ValueError, match="early"):
         BodyConformalPredictor(base, early=-1)
+
+
+def test_the_replay_restarts_on_a_new_skeleton_as_the_wrapper_does() -> None:
+    """A run whose trials change the number of joints (review of issue 21's replay: it
+    took the first trial's skeleton for the whole run and failed on the second)."""
+    trials = [stream(300, 3, seed=2), stream(200, 5, seed=3), stream(250, 5, seed=6)]
+    base = BodyZeroVelocity(horizon=(1, 4, 9), cov=1e-4 * np.eye(9))
+    cp = BodyConformalPredictor(base, gamma=0.05)
+    want = np.concatenate([covered_rows(cp.run_trial(P)).reshape(-1, 3) for P in trials]).mean(
+        axis=0
+    )
+    got = replay_coverage([[base.run_trial(P) for P in trials]], gamma=0.05)
+    np.testing.assert_allclose(got, want, atol=1e-12)
