@@ -11,7 +11,12 @@ times 12, 30, 60, 120 frames) on synthetic bodies, with one BLAS thread:
   evaluation's candidate configuration (at most the evaluation's number of windows);
 * per frame (median over rounds of the median over frames, wall time): the features of
   every joint, the filter step and the forecast of every joint at every lead time with
-  its covariance, and the whole frame of :meth:`run_trial` (``frame``).
+  its covariance, and the whole frame of :meth:`run_trial` (``frame``);
+* ``simlpe-rls+cal``: ``simlpe-rls`` as the evaluation runs it, inside the online
+  calibration (:class:`~nnrls.predictors.body_conformal.BodyConformalPredictor`, step
+  0.02, a first phase of 30 frames), and both ``simlpe-rls`` rows again with the numpy
+  backend (``/numpy``; the others use the evaluation's backend, compiled when numba is
+  installed).
 
 Prints a table and writes JSON. The machine may be shared: the table says what it ran on.
 """
@@ -33,8 +38,10 @@ from threadpoolctl import threadpool_limits
 from nnrls.data.body import BodySet, BodyTrial
 from nnrls.evaluation.body import BODY_CANDIDATE, MAX_WINDOWS, gain_unit
 from nnrls.evaluation.body_simlpe import SIMLPE_CONFIG, simlpe_rls
+from nnrls.evaluation.methods import BACKEND
 from nnrls.evaluation.selection import Adaptation, candidate_config
 from nnrls.predictors.body import BodyKalmanCV, BodyRLSPredictor, body_windows
+from nnrls.predictors.body_conformal import BodyConformalPredictor
 from nnrls.predictors.simlpe import SiMLPePredictor, windows
 from nnrls.training import train
 from nnrls.training_simlpe import train_simlpe
@@ -69,7 +76,9 @@ def frame_parts(pred: Any, P: np.ndarray, kind: str) -> dict[str, Callable[[], A
     seen = np.isfinite(P).all(axis=2)
     if kind == "simlpe":
         return {"features": lambda: pred._features(k, P), "forecast": lambda: pred._forecast(k, P)}
-    if kind == "simlpe-rls":
+    if kind.startswith("simlpe-rls+cal"):
+        return {"forecast": lambda: pred._forecast(k, P)}  # features, step: the base's rows
+    if kind.startswith("simlpe-rls"):
         phi, _, _ = pred._features(k, P)
         z = np.zeros((phi.shape[0], pred.n_leads))
         return {
@@ -108,12 +117,18 @@ def run_case(J: int, rounds: int, frames: int, body_epochs: int | None) -> list[
     ).feature_map
     t_net = time.perf_counter() - t0
     a = Adaptation(1.0, 0.998, "trial")
+    rls = simlpe_rls(w, a, train_set)
+    rls_np = simlpe_rls(w, a, train_set, backend="numpy")
     preds: dict[str, Any] = {
         "simlpe": SiMLPePredictor(w).fit(train_set),
-        "simlpe-rls": simlpe_rls(w, a, train_set),
+        "simlpe-rls": rls,
+        "simlpe-rls+cal": BodyConformalPredictor(rls, gamma=0.02, early=30),
         "rls-paa-cv": BodyRLSPredictor(net, F0=gain_unit(net, train_set)).fit(train_set),
         "kalman-cv": BodyKalmanCV(horizon=leads),
     }
+    if BACKEND != "numpy":
+        preds["simlpe-rls/numpy"] = rls_np
+        preds["simlpe-rls+cal/numpy"] = BodyConformalPredictor(rls_np, gamma=0.02, early=30)
     L = len(leads)
     params = {
         "simlpe": (w.n_parameters, 0, t_sim),
@@ -125,6 +140,9 @@ def run_case(J: int, rounds: int, frames: int, body_epochs: int | None) -> list[
         ),
         "kalman-cv": (2, 0, 0.0),
     }
+    for name in list(preds):
+        if name.startswith("simlpe-rls") and name not in params:
+            params[name] = params["simlpe-rls"]
     for name, pred in preds.items():
         times: dict[str, list[float]] = {}
         for _ in range(rounds):
@@ -134,7 +152,8 @@ def run_case(J: int, rounds: int, frames: int, body_epochs: int | None) -> list[
                 times.setdefault(part, []).append(timed(fn, 200))
         off, online, sec = params[name]
         rows.append({
-            "method": name, "joints": J, "leads": list(leads), "n_past": pred.n_past,
+            "method": name, "joints": J, "backend": "numpy" if "numpy" in name else BACKEND,
+            "leads": list(leads), "n_past": pred.n_past,
             "parameters": off, "adapted": online, "train_s": sec,
             **{f"{p}_ms": 1e3 * float(np.median(v)) for p, v in times.items()},
         })  # fmt: skip
@@ -160,13 +179,13 @@ def main(argv: list[str] | None = None) -> int:
             rows += run_case(J, args.rounds, args.frames, args.body_epochs)
     cols = ["parameters", "adapted", "train_s", "features_ms", "step_ms", "forecast_ms",
             "frame_ms"]  # fmt: skip
-    print(f"{'method':<12} {'J':>3} " + " ".join(f"{c:>12}" for c in cols))
+    print(f"{'method':<20} {'J':>3} " + " ".join(f"{c:>12}" for c in cols))
     for r in rows:
         vals = " ".join(
             f"{r[c]:>12.3f}" if isinstance(r.get(c), float) else f"{r.get(c, '-'):>12}"
             for c in cols
         )
-        print(f"{r['method']:<12} {r['joints']:>3} {vals}")
+        print(f"{r['method']:<20} {r['joints']:>3} {vals}")
     load = os.getloadavg()
     print(f"machine: {platform.platform()}, {os.cpu_count()} cores, load {load[0]:.1f} (shared)")
     out = Path(args.out)

@@ -1,8 +1,9 @@
 """The evaluation's wall time, its stages and its peak memory (not a timed test).
 
 Run ``python benchmarks/bench_evaluate.py [--jobs 2] [--cold] [--datasets ...]``. Runs
-:func:`nnrls.evaluation.evaluate` as ``nnrls evaluate`` does (the five data sets and
-``cmu-body``, every default method, compiled RLS-PAA when numba is there) and prints:
+:func:`nnrls.evaluation.evaluate` as ``nnrls evaluate`` does (every default data set and
+method, the planning lead times included unless ``--no-planning``, compiled RLS-PAA when
+numba is there) and prints:
 
 * the wall time, with the model cache warm (``NNRLS_CACHE`` as set) or, with
   ``--cold``, a new empty cache (networks trained again);
@@ -46,6 +47,7 @@ from nnrls.data.directory import cache_dir
 from nnrls.evaluation import evaluate
 from nnrls.evaluation.body import BODY_DATASETS
 from nnrls.evaluation.estimate import merge_books
+from nnrls.evaluation.runner import PLANNING_MS
 
 #: The stage costs shipped with nnrls (the time estimate of a machine that has measured
 #: nothing yet).
@@ -99,6 +101,7 @@ def run(
     scheduler: str | None = None,
     quick: bool = False,
     write_costs: bool = False,
+    planning: bool = True,
 ) -> dict[str, Any]:
     """One evaluation; its wall time, stage seconds and peak memory."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -113,6 +116,7 @@ def run(
                     jobs=jobs,
                     scheduler=scheduler,
                     quick=quick,
+                    planning_ms=PLANNING_MS if planning else None,
                     progress=True,
                     log=lambda *_: None,
                 )
@@ -147,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cold", action="store_true", help="start from an empty model cache")
     parser.add_argument("--datasets", nargs="+", default=None)
     parser.add_argument("--quick", action="store_true", help="evaluate --quick")
+    parser.add_argument("--no-planning", action="store_true", help="evaluate --no-planning")
     parser.add_argument(
         "--write-costs",
         action="store_true",
@@ -163,7 +168,14 @@ def main(argv: list[str] | None = None) -> int:
     datasets = args.datasets or [*list_datasets(), *BODY_DATASETS]
     if args.workers:
         return scaling(datasets, args.workers, args.cold, args.scheduler, args.quick, args.out)
-    r = run(datasets, args.jobs, args.cold, quick=args.quick, write_costs=args.write_costs)
+    r = run(
+        datasets,
+        args.jobs,
+        args.cold,
+        quick=args.quick,
+        write_costs=args.write_costs,
+        planning=not args.no_planning,
+    )
     cache = "cold (empty model cache)" if args.cold else "warm model cache"
     print(f"nnrls evaluate, --jobs {args.jobs}, {cache}: {r['wall_s']:.1f} s wall")
     if r["peak_memory_mb"] is not None:

@@ -7,12 +7,14 @@ split by style (one style held out, :func:`~nnrls.data.bandai.split_by_style`); 
 causal protocol on the held-out trials, at the paper's horizon or at lead times in
 milliseconds (``lead_ms``). The whole-body semi-adaptable network (:class:`~nnrls.predictors.body.
 BodyRLSPredictor`) has its settings chosen by cross-validation grouped by trial on the
-training trials only: a network per fold trained on the fold's training trials, every
-adaptation setting of :data:`BODY_GRID` run on the fold's held-out trials, the setting
-with the lowest MPJPE over the folds chosen, and the per-horizon calibration scales taken
-from the chosen setting's held-out forecasts, as is the step of the online calibration
-and its first phase of a trial (:func:`~nnrls.predictors.body_conformal.choose_step`:
-the step of :data:`ACI_STEPS` and phase of :data:`ACI_EARLY_S` whose replay on those
+training trials only (:mod:`~nnrls.evaluation.body_selection`): a network per fold
+trained on the fold's training trials, every adaptation setting of :data:`BODY_GRID` run
+on the fold's held-out trials, the setting with the lowest MPJPE over the folds chosen,
+and the per-horizon calibration scales taken from the chosen setting's held-out
+forecasts, as is the step of the online calibration and its first phase of a trial
+(:func:`~nnrls.predictors.body_conformal.choose_step`: the step of
+:data:`~nnrls.evaluation.body_selection.ACI_STEPS` and phase of
+:data:`~nnrls.evaluation.body_selection.ACI_EARLY_S` whose replay on those
 forecasts comes closest to 0.95 at its worst lead, in the first second of the trials and
 after it). The network of the test run is trained on all training trials.
 
@@ -27,7 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -48,19 +50,23 @@ from ..predictors.body import (
     body_windows,
     smooth_body,
 )
-from ..predictors.body_conformal import BodyConformalPredictor, choose_step
+from ..predictors.body_conformal import BodyConformalPredictor
 from ..predictors.body_kinematic import BodyConstantVelocity, BodyKalmanCV, BodyZeroVelocity
 from ..training import __version__
+from .body_selection import (
+    BodySelection,
+    FoldRuns,
+    body_folds,
+    choose_setting,
+    fold_runs,
+    take_of,
+)
 from .methods import BACKEND
-from .selection import ACI_STEP, GRID, QUICK_GRID, Adaptation, candidate_config, save_selection
+from .selection import GRID, QUICK_GRID, Adaptation, candidate_config
 
-__all__ = ["ACI_STEPS", "BODY_DATASETS", "BODY_METHODS", "BodySelection", "body_folds",
-           "body_network", "build_body_method", "load_body", "score_body",
-           "select_body"]  # fmt: skip
+__all__ = ["BODY_DATASETS", "BODY_METHODS", "body_fold", "body_network", "build_body_method",
+           "load_body", "score_body", "select_body"]  # fmt: skip
 
-#: The online calibration's steps, and its first phase of a trial (seconds; 0: none),
-#: that the whole-body selection replays on its folds; the phase its gap is scored in.
-ACI_STEPS, ACI_EARLY_S, ACI_PHASE_S = (0.02, 0.05), (0.0, 0.5, 1.0), 1.0
 #: Whole-body data sets of ``nnrls evaluate``.
 BODY_DATASETS = ("cmu-body", "bandai-body")
 #: Their frame rates and joint groups.
@@ -120,31 +126,6 @@ def load_body(
     return train, test
 
 
-def take_of(trial: BodyTrial) -> str:
-    """The unit a trial's folds keep whole: its ``meta["group"]`` (a style, a take), else
-    the recording it comes from (the segments of one ASF/AMC take share it)."""
-    group = trial.meta.get("group")
-    if group:
-        return str(group)
-    return trial.source if trial.source.endswith(".amc") else trial.trial_id
-
-
-def body_folds(train: BodySet, n_folds: int) -> list[tuple[list[int], list[int]]]:
-    """K folds of whole takes (scikit-learn's GroupKFold, groups: :func:`take_of`), so
-    that no fold is scored on a segment of a take it was trained on."""
-    from sklearn.model_selection import GroupKFold
-
-    groups = [take_of(t) for t in train]
-    if len(set(groups)) < 2:  # one unit only: folds of whole trials
-        groups = [t.trial_id for t in train]
-    k = max(2, min(n_folds, len(set(groups))))
-    idx = np.arange(len(train))
-    return [
-        ([int(i) for i in a], [int(i) for i in b])
-        for a, b in GroupKFold(n_splits=k).split(idx, groups=groups)
-    ]
-
-
 def body_network(
     trials: BodySet, seed: int, epochs: int | None, tag: str, dims: tuple[int, Any]
 ) -> MLPFeatureMap:
@@ -185,44 +166,6 @@ def _run(pred: BodyPredictor, trials: BodySet) -> list[BodyForecast]:
     return [pred.run_trial(t.positions, t.label) for t in trials]
 
 
-def _maha2(res: list[BodyForecast], horizon: int) -> FloatArray:
-    """Squared Mahalanobis distances (rows, L) of every valid (frame, joint); `horizon`
-    is the number of lead times L."""
-    out = []
-    for r in res:
-        e, C = r.errors[r.valid], r.covs[r.valid]
-        out.append(np.column_stack([
-            log_pdf_batch(e[:, 3 * h : 3 * h + 3], C[:, h]).maha2 for h in range(horizon)
-        ]))  # fmt: skip
-    return np.concatenate(out) if out else np.zeros((0, horizon))
-
-
-def _mpjpe_cm(res: list[BodyForecast]) -> float:
-    d = [np.linalg.norm(r.errors[r.valid].reshape(-1, 3), axis=1) for r in res]
-    return float(100.0 * np.mean(np.concatenate(d)))
-
-
-@dataclass(frozen=True)
-class BodySelection:
-    """The setting chosen for the whole body, its calibration and the whole table."""
-
-    adaptation: Adaptation
-    scales: tuple[float, ...]
-    rows: tuple[dict[str, Any], ...]
-    aci_step: float = ACI_STEP  #: the online calibration's step, chosen on the folds too
-    aci_early: int = 0  #: and its first phase of a trial, in frames
-
-    def to_json(self) -> str:
-        return json.dumps(asdict(self))
-
-    @classmethod
-    def from_json(cls, text: str) -> BodySelection:
-        d = json.loads(text)
-        rows, step = tuple(d["rows"]), float(d.get("aci_step", ACI_STEP))
-        return cls(Adaptation(**d["adaptation"]), tuple(d["scales"]), rows, step,
-                   int(d.get("aci_early", 0)))  # fmt: skip
-
-
 def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: Any) -> Path:
     """The cache file of a whole-body selection (keyed by data, grid and version)."""
     h = hashlib.sha256()
@@ -255,47 +198,18 @@ def select_body(
     path: str | None = None,
 ) -> BodySelection:
     """Choose the adaptation setting and calibration on the training trials (see the
-    module); written to `path` (atomically) when given."""
+    module), fold after fold (the evaluation runs the folds as parallel tasks,
+    :func:`body_fold`); written to `path` (atomically) when given."""
+    k = len(body_folds(train, n_folds))
+    folds = [body_fold(train, fold_nets[f], f, n_folds, quick) for f in range(k)]
+    rate = BODY_RATES.get(train.name, 30.0)
+    return choose_setting(train, _grid(quick), BODY_CANDIDATE, folds, rate, path)
 
-    def runner(f: int, a: Adaptation, fit: BodySet, val: BodySet) -> list[BodyForecast]:
-        return _run(rls_predictor(fold_nets[f], a, fit), val)
 
-    L = len(fold_nets[0].leads)  # fmt: skip
-    return choose_setting(train, n_folds, _grid(quick), BODY_CANDIDATE, runner, L, path)
-
-
-def choose_setting(
-    train: BodySet, n_folds: int, grid: tuple[Adaptation, ...], candidate: str,
-    runner: Callable[[int, Adaptation, BodySet, BodySet], list[BodyForecast]],
-    n_leads: int, path: str | None = None,
-) -> BodySelection:  # fmt: skip
-    """The grouped selection of :func:`select_body` for any adaptive row: ``runner(f, a,
-    fit, val)`` runs setting `a` fitted on fold `f`'s `fit` trials on its `val` trials."""
-    rows: list[dict[str, Any]] = []
-    held: dict[Adaptation, list[list[BodyForecast]]] = {}
-    for f, (fit_idx, val_idx) in enumerate(body_folds(train, n_folds)):
-        fit = BodySet([train[i] for i in fit_idx], train.name)
-        val = BodySet([train[i] for i in val_idx], train.name)
-        for a in grid:
-            res = runner(f, a, fit, val)
-            held.setdefault(a, []).append(res)
-            rows.append({"dataset": train.name, "candidate": f"{candidate} {a.label}",
-                         "fold": f, "metric": "mpjpe_cm", "value": _mpjpe_cm(res)})  # fmt: skip
-    score = {a: float(np.mean([_mpjpe_cm(r) for r in rs])) for a, rs in held.items()}
-    best = min(score, key=lambda a: score[a])
-    d2 = np.concatenate([_maha2(r, n_leads) for r in held[best]])
-    scales = np.clip(np.quantile(d2, 0.95, axis=0) / chi2_quantile(0.95, 3), 1e-6, 1e6)
-    rows = [{**r, "chosen": r["candidate"] == f"{candidate} {best.label}"} for r in rows]
-    fps = BODY_RATES.get(train.name, 30.0)  # the online calibration's step and phases
-    opts = [(g, round(e * fps)) for e in ACI_EARLY_S for g in ACI_STEPS]
-    aci, gap = choose_step(held[best], opts, scales, phases=round(ACI_PHASE_S * fps))
-    rows += [{"dataset": train.name, "fold": "all", "metric": "coverage_gap", "value": v,
-              "candidate": f"{candidate} {best.label} aci step {g:g} early {e}",
-              "chosen": (g, e) == aci} for (g, e), v in gap.items()]  # fmt: skip
-    sel = BodySelection(best, tuple(float(s) for s in scales), tuple(rows), *aci)
-    if path is not None:
-        save_selection(Path(path), sel)
-    return sel
+def body_fold(train: BodySet, net: MLPFeatureMap, f: int, n_folds: int, quick: bool) -> FoldRuns:
+    """Fold `f` of :func:`select_body` (`net`: the fold's network)."""
+    return fold_runs(train, n_folds, f, _grid(quick),
+                     lambda a, fit, val: _run(rls_predictor(net, a, fit), val))  # fmt: skip
 
 
 def cached_body_selection(path: Path) -> BodySelection | None:
@@ -388,12 +302,6 @@ def _network_task(trials: BodySet, seed: int, epochs: int | None, tag: str, dims
     return body_network(trials, seed, epochs, tag, dims)
 
 
-def _selection_task(
-    train: BodySet, fold_nets: dict[int, MLPFeatureMap], n_folds: int, quick: bool, path: str
-) -> BodySelection:
-    return select_body(train, fold_nets, n_folds, quick, path)
-
-
 def _method_task(
     method: str, net: Any, train: BodySet, test: BodySet, selection: BodySelection | None,
     seed: int,
@@ -433,7 +341,8 @@ def run_body(
     methods), each stage's tasks run in parallel by
     :func:`~nnrls.evaluation.tasks.run_tasks`; `lead_ms_asked` replaces the horizon of
     `dims` by lead times in milliseconds at the data set's frame rate."""
-    from .tasks import run_tasks
+    from .body_simlpe import SIMLPE_METHODS, SimlpeStage
+    from .tasks import call, run_tasks
 
     epochs = 5 if quick else None
     rate = BODY_RATES[dataset]
@@ -455,33 +364,38 @@ def run_body(
             for f, (fit_idx, _) in enumerate(body_folds(train, n_folds)):
                 fit = BodySet([train[i] for i in fit_idx], train.name)
                 net_tasks.append((fit, s, epochs, f"fold{f}", dims))
-    net_out = run_tasks(_network_task, net_tasks, desc="whole-body networks", **run)
+    sim = SimlpeStage(methods, sets, n_folds, quick, dims[1])  # its tasks share the phases
+    n = len(net_tasks)
+    net_out = run_tasks(call, [(_network_task, *t) for t in net_tasks] + sim.network_tasks(),
+                        desc="whole-body networks", **run)  # fmt: skip
     timings: list[dict[str, Any]] = []
     nets: dict[int, MLPFeatureMap] = {}
     folds: dict[int, dict[int, MLPFeatureMap]] = {s: {} for s in seeds}
-    for (_, s, _, tag, _), (net, sec) in zip(net_tasks, net_out, strict=True):
+    for (_, s, _, tag, _), (net, sec) in zip(net_tasks, net_out[:n], strict=True):
         timings.append({"seed": s, "dataset": dataset, "stage": "networks", "seconds": sec})
         if tag == "all":
             nets[s] = net
         else:
             folds[s][int(tag[4:])] = net
-    todo = [s for s in seeds if cached[s] is None]
-    sel_out = run_tasks(
-        _selection_task,
-        [(sets[s][0], folds[s], n_folds, quick, str(paths[s])) for s in todo],
-        desc="whole-body selection",
-        **run,
-    )
+    sim.take_networks(net_out[n:], timings)
+    todo = [s for s in seeds if cached[s] is None]  # every fold of every selection a task
+    sel_tasks = [(body_fold, sets[s][0], folds[s][f], f, n_folds, quick)
+                 for s in todo for f in sorted(folds[s])]  # fmt: skip
+    sel_out = run_tasks(call, sel_tasks + sim.selection_tasks(), desc="whole-body selection",
+                        **run)  # fmt: skip
     sels = {s: c for s, c in cached.items() if c is not None}
-    for s, (sel, sec) in zip(todo, sel_out, strict=True):
-        sels[s] = sel
-        timings.append({"seed": s, "dataset": dataset, "stage": "selection", "seconds": sec})
-    from .body_simlpe import SIMLPE_METHODS, simlpe_stage
-
-    sim = simlpe_stage(methods, sets, n_folds, quick, dims[1], run, timings)
+    done = iter(sel_out)
+    for s in todo:
+        outs = [next(done) for _ in folds[s]]
+        t0 = time.perf_counter()  # the choice from the folds, here
+        sels[s] = choose_setting(sets[s][0], _grid(quick), BODY_CANDIDATE, [o for o, _ in outs],
+                                 rate, str(paths[s]))  # fmt: skip
+        for sec in [*(sec for _, sec in outs), time.perf_counter() - t0]:
+            timings.append({"seed": s, "dataset": dataset, "stage": "selection", "seconds": sec})
+    sim.take_selections(list(done), timings)
 
     of = {s: (nets[s], sels[s]) for s in seeds}
-    pick = {m: sim if m in SIMLPE_METHODS else of for m in methods}  # siMLPe has its own
+    pick = {m: sim.result if m in SIMLPE_METHODS else of for m in methods}  # siMLPe's own
     tasks = [(m, pick[m][s][0], *sets[s], pick[m][s][1], s) for s in seeds for m in methods]
     out = run_tasks(_method_task, tasks, desc="whole-body methods", **run)
     rows: list[dict[str, Any]] = []

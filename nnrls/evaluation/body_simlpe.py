@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,8 @@ from ..predictors.body import BodyForecast, BodyPredictor
 from ..predictors.body_conformal import BodyConformalPredictor
 from ..predictors.simlpe import SiMLPePredictor, SiMLPeRLSPredictor, SiMLPeWeights, windows
 from ..training_simlpe import SIMLPE_CODE, SiMLPeConfig, __version__, train_simlpe_cached
-from .body import BodySelection, body_folds, cached_body_selection, choose_setting, take_of
+from .body import cached_body_selection
+from .body_selection import BodySelection, FoldRuns, body_folds, choose_setting, fold_runs, take_of
 from .methods import BACKEND
 from .selection import Adaptation
 
@@ -41,11 +43,12 @@ __all__ = [
     "SIMLPE_GRID",
     "SIMLPE_HISTORY",
     "SIMLPE_METHODS",
+    "SimlpeStage",
     "build_simlpe_method",
     "scoring_history",
     "select_simlpe",
+    "simlpe_fold",
     "simlpe_network",
-    "simlpe_stage",
 ]
 
 #: The siMLPe rows.
@@ -93,12 +96,16 @@ def gain_unit(weights: SiMLPeWeights, trials: BodySet) -> float:
 
 
 def simlpe_rls(
-    weights: SiMLPeWeights, a: Adaptation, train: BodySet, scales: Any = None
+    weights: SiMLPeWeights,
+    a: Adaptation,
+    train: BodySet,
+    scales: Any = None,
+    backend: str = BACKEND,
 ) -> SiMLPeRLSPredictor:
-    """``simlpe-rls`` with setting `a`, fitted (W) on `train`."""
+    """``simlpe-rls`` with setting `a`, fitted (W) on `train` (the evaluation's backend)."""
     F0 = (a.gain if a.gain > 0 else 1e-9) * gain_unit(weights, train)
     pred = SiMLPeRLSPredictor(
-        weights, F0=F0, lam1=a.lam1, reset=a.reset, scales=scales, backend=BACKEND
+        weights, F0=F0, lam1=a.lam1, reset=a.reset, scales=scales, backend=backend
     )
     return pred.fit(train)
 
@@ -123,17 +130,32 @@ def select_simlpe(
     path: str | None = None,
 ) -> BodySelection:
     """Choose ``simlpe-rls``'s setting and calibration on the training trials (see the
-    module); written to `path` (atomically) when given."""
-    feats: dict[int, list[Any]] = {}
+    module), fold after fold (the evaluation runs the folds as parallel tasks,
+    :func:`simlpe_fold`); written to `path` (atomically) when given."""
+    k = len(body_folds(train, n_folds))
+    folds = [simlpe_fold(train, fold_nets[f], f, n_folds, quick) for f in range(k)]
+    return choose_setting(train, _grid(quick), "simlpe-rls", folds, _rate(train), path)
 
-    def runner(f: int, a: Adaptation, fit: BodySet, val: BodySet) -> list[BodyForecast]:
-        if f not in feats:  # the features, once for every setting
-            shared = SiMLPePredictor(fold_nets[f])
-            feats[f] = [shared.precompute(t.positions) for t in val]
-        return _run(simlpe_rls(fold_nets[f], a, fit), val, feats[f])
 
-    L = len(fold_nets[0].leads)
-    return choose_setting(train, n_folds, _grid(quick), "simlpe-rls", runner, L, path)
+def simlpe_fold(
+    train: BodySet, weights: SiMLPeWeights, f: int, n_folds: int, quick: bool
+) -> FoldRuns:
+    """Fold `f` of :func:`select_simlpe` (`weights`: the fold's network)."""
+    feats: list[Any] = []
+
+    def runner(a: Adaptation, fit: BodySet, val: BodySet) -> list[BodyForecast]:
+        if not feats:  # the features, once for every setting
+            shared = SiMLPePredictor(weights)
+            feats.extend(shared.precompute(t.positions) for t in val)
+        return _run(simlpe_rls(weights, a, fit), val, feats)
+
+    return fold_runs(train, n_folds, f, _grid(quick), runner)
+
+
+def _rate(train: BodySet) -> float:
+    from .body import BODY_RATES
+
+    return BODY_RATES.get(train.name, 30.0)
 
 
 _CODE_FILE = "evaluation/body_simlpe.py"
@@ -174,61 +196,72 @@ def _network_task(trials: BodySet, seed: int, quick: bool, leads: Any) -> SiMLPe
     return simlpe_network(trials, seed, quick, leads)
 
 
-def _selection_task(
-    train: BodySet, nets: dict[int, SiMLPeWeights], n_folds: int, quick: bool, path: str
-) -> BodySelection:
-    return select_simlpe(train, nets, n_folds, quick, path)
+class SimlpeStage:
+    """The siMLPe networks (and, for ``simlpe-rls``, the fold networks and the selection)
+    of every seed of `sets`, as tasks that the whole-body stage runs in the same phases
+    as its own networks and selection (so that two workers share them):
+    :meth:`network_tasks`, then :meth:`take_networks` with their results;
+    :meth:`selection_tasks`, then :meth:`take_selections`; :attr:`result` per seed
+    ``(weights, selection)``. The stages' times are appended to the given timings."""
 
+    def __init__(
+        self, methods: list[str], sets: dict[int, tuple[BodySet, BodySet]], n_folds: int,
+        quick: bool, leads: Any,
+    ) -> None:  # fmt: skip
+        self.sets, self.n_folds, self.quick = sets, n_folds, quick
+        self.adapt = "simlpe-rls" in methods
+        self._nets: list[tuple[Any, ...]] = []
+        self._tags: list[tuple[int, str]] = []
+        self._paths: dict[int, Path] = {}
+        self.result: dict[int, tuple[SiMLPeWeights, BodySelection | None]] = {}
+        self._folds: dict[int, dict[int, SiMLPeWeights]] = {s: {} for s in sets}
+        self._cached: dict[int, BodySelection | None] = {}
+        if not any(m in SIMLPE_METHODS for m in methods):
+            return
+        for s, (train, _) in sets.items():
+            self._nets.append((train, s, quick, leads))
+            self._tags.append((s, "all"))
+            self._paths[s] = selection_path(train, n_folds, quick, s, leads)
+            self._cached[s] = cached_body_selection(self._paths[s]) if self.adapt else None
+            if self.adapt and self._cached[s] is None:
+                for f, (fit_idx, _) in enumerate(body_folds(train, n_folds)):
+                    fit = BodySet([train[i] for i in fit_idx], train.name)
+                    self._nets.append((fit, s, quick, leads))
+                    self._tags.append((s, f"fold{f}"))
 
-def simlpe_stage(
-    methods: list[str],
-    sets: dict[int, tuple[BodySet, BodySet]],
-    n_folds: int,
-    quick: bool,
-    leads: Any,
-    run: dict[str, Any],
-    timings: list[dict[str, Any]],
-) -> dict[int, tuple[SiMLPeWeights, BodySelection | None]]:
-    """The networks (and, for ``simlpe-rls``, the fold networks and the selection) of every
-    seed of `sets`; the stages' times are appended to `timings`."""
-    from .tasks import run_tasks
+    def network_tasks(self) -> list[tuple[Any, ...]]:
+        """Tasks of :func:`~nnrls.evaluation.tasks.call`: every network to train."""
+        return [(_network_task, *t) for t in self._nets]
 
-    if not any(m in SIMLPE_METHODS for m in methods):
-        return {}
-    adapt = "simlpe-rls" in methods
-    tasks: list[tuple[Any, ...]] = []
-    tags: list[tuple[int, str]] = []
-    paths: dict[int, Path] = {}
-    cached: dict[int, BodySelection | None] = {}
-    for s, (train, _) in sets.items():
-        tasks.append((train, s, quick, leads))
-        tags.append((s, "all"))
-        paths[s] = selection_path(train, n_folds, quick, s, leads)
-        cached[s] = cached_body_selection(paths[s]) if adapt else None
-        if adapt and cached[s] is None:
-            for f, (fit_idx, _) in enumerate(body_folds(train, n_folds)):
-                tasks.append((BodySet([train[i] for i in fit_idx], train.name), s, quick, leads))
-                tags.append((s, f"fold{f}"))
-    out = run_tasks(_network_task, tasks, desc="siMLPe networks", **run)
-    nets: dict[int, SiMLPeWeights] = {}
-    folds: dict[int, dict[int, SiMLPeWeights]] = {s: {} for s in sets}
-    for (s, tag), (w, sec) in zip(tags, out, strict=True):
-        timings.append({"seed": s, "dataset": sets[s][0].name, "stage": "simlpe networks",
-                        "seconds": sec})  # fmt: skip
-        if tag == "all":
-            nets[s] = w
-        else:
-            folds[s][int(tag[4:])] = w
-    todo = [s for s in sets if adapt and cached[s] is None]
-    sel_out = run_tasks(
-        _selection_task,
-        [(sets[s][0], folds[s], n_folds, quick, str(paths[s])) for s in todo],
-        desc="simlpe-rls selection",
-        **run,
-    )
-    sels = dict(cached)
-    for s, (sel, sec) in zip(todo, sel_out, strict=True):
-        sels[s] = sel
-        timings.append({"seed": s, "dataset": sets[s][0].name, "stage": "simlpe selection",
-                        "seconds": sec})  # fmt: skip
-    return {s: (nets[s], sels[s]) for s in sets}
+    def take_networks(self, out: list[tuple[Any, float]], timings: list[dict[str, Any]]) -> None:
+        """The results of :meth:`network_tasks`, in their order."""
+        for (s, tag), (w, sec) in zip(self._tags, out, strict=True):
+            timings.append({"seed": s, "dataset": self.sets[s][0].name,
+                            "stage": "simlpe networks", "seconds": sec})  # fmt: skip
+            if tag == "all":
+                self.result[s] = (w, self._cached.get(s))
+            else:
+                self._folds[s][int(tag[4:])] = w
+
+    @property
+    def _todo(self) -> list[int]:
+        return [s for s in self.result if self.adapt and self._cached[s] is None]
+
+    def selection_tasks(self) -> list[tuple[Any, ...]]:
+        """Tasks of :func:`~nnrls.evaluation.tasks.call`: every fold of every selection."""
+        return [(simlpe_fold, self.sets[s][0], self._folds[s][f], f, self.n_folds, self.quick)
+                for s in self._todo for f in sorted(self._folds[s])]  # fmt: skip
+
+    def take_selections(self, out: list[tuple[Any, float]], timings: list[dict[str, Any]]) -> None:
+        """The results of :meth:`selection_tasks`, in their order: the choice from them."""
+        done = iter(out)
+        for s in self._todo:
+            train = self.sets[s][0]
+            runs = [next(done) for _ in self._folds[s]]
+            t0 = time.perf_counter()
+            sel = choose_setting(train, _grid(self.quick), "simlpe-rls", [r for r, _ in runs],
+                                 _rate(train), str(self._paths[s]))  # fmt: skip
+            self.result[s] = (self.result[s][0], sel)
+            for sec in [*(sec for _, sec in runs), time.perf_counter() - t0]:
+                timings.append({"seed": s, "dataset": train.name, "stage": "simlpe selection",
+                                "seconds": sec})  # fmt: skip

@@ -141,11 +141,10 @@ def phase_of(dataset: str, stage: str, body: Iterable[str]) -> str:
     """The phase a stage runs in (the stages of one phase run in parallel)."""
     prefix = "planning " if stage.startswith("planning ") else ""
     base = stage.removeprefix("planning ")
-    kind = (
-        "networks" if base in ("networks", "networks (selection)")
+    kind = (  # siMLPe's networks and selection share the whole-body phases
+        "networks" if base in ("networks", "networks (selection)", "simlpe networks")
         else "fits" if base.startswith("fit ")
-        else "selection" if base in ("selection", "selection (online)")
-        else base if base in ("simlpe networks", "simlpe selection")
+        else "selection" if base in ("selection", "selection (online)", "simlpe selection")
         else "methods"
     )  # fmt: skip
     where = dataset if dataset in set(body) else "sets"

@@ -13,7 +13,7 @@ from typing import Any
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-__all__ = ["SchedulerError", "run_tasks"]
+__all__ = ["SchedulerError", "call", "run_tasks"]
 
 
 class SchedulerError(ValueError):
@@ -26,6 +26,12 @@ def _timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
     with threadpool_limits(1):
         out = fn(*args)
     return out, time.perf_counter() - t0
+
+
+def call(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``: one task of any top-level function, so that the tasks of several
+    stages run in one phase (one :func:`run_tasks` call)."""
+    return fn(*args)
 
 
 def run_tasks(

@@ -17,6 +17,8 @@ across trials (``reset="keep"``, the default).
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -25,7 +27,7 @@ from .._validation import FloatArray, check_choice
 from .body import BodyForecast, BodyPredictor
 from .conformal import ConformalCalibrator, squared_radii
 
-__all__ = ["BodyConformalPredictor", "choose_step", "replay_coverage"]
+__all__ = ["BodyConformalPredictor", "Radii", "choose_step", "replay_coverage"]
 
 
 class BodyConformalPredictor(BodyPredictor):
@@ -89,7 +91,9 @@ class BodyConformalPredictor(BodyPredictor):
         self.name = base.name
         self.min_history = base.min_history
         self.imputes = base.imputes
-        self._issued: dict[int, tuple[FloatArray, FloatArray, FloatArray, int]] = {}
+        # the forecasts in flight, in slots k % (h_L + 1): their frame (-1: none), means
+        # (J, L, 3), raw blocks (J, L, 3, 3), finite blocks, scales in force, phase offset
+        self._ring: tuple[np.ndarray, ...] = ()
 
     def _start(self, label: int, n_joints: int) -> None:
         n = n_joints * self.n_leads * (2 if self.early else 1)  # (phase,) joint, lead
@@ -97,50 +101,75 @@ class BodyConformalPredictor(BodyPredictor):
         if cal is None or cal.n_leads != n or self.reset == "trial":
             self.calibrator = ConformalCalibrator(n, **self._options)  # type: ignore[arg-type]
         self.base._start(label, n_joints)
-        self._issued, self._first = {}, None
+        R, J, L = self.horizon + 1, n_joints, self.n_leads
+        self._ring = (np.full(R, -1, dtype=np.int64), np.zeros((R, J, L, 3)),
+                      np.zeros((R, J, L, 3, 3)), np.zeros((R, J, L), dtype=bool),
+                      np.ones((R, J, L)), np.zeros(R, dtype=np.int64))  # fmt: skip
+        self._first = None
 
     def _observe(self, k: int, P: FloatArray, seen: np.ndarray) -> None:
         self.base._observe(k, P, seen)
         cal = self.calibrator
         if cal is None:  # pragma: no cover - set by _start
             raise ValueError("call run_trial")
-        L = self.n_leads
-        rows: list[int] = []
-        scores: list[float] = []
-        issued: list[float] = []
-        for li, h in enumerate(self.leads):
-            got = self._issued.get(k - h)
-            if got is None:
-                continue
-            mean, blocks, scale, off = got
-            e = P[k] - mean[:, 3 * li : 3 * li + 3]  # (J, 3)
-            ok = seen[k] & np.isfinite(e).all(axis=1) & np.isfinite(blocks[:, li]).all(axis=(1, 2))
-            j = np.flatnonzero(ok)
-            if not j.size:
-                continue
-            d2 = squared_radii(e[j], blocks[j, li])
-            rows += (off + j * L + li).tolist()
-            scores += d2.tolist()
-            issued += scale[j, li].tolist()
-        if rows:
-            cal._update(rows, scores, issued)
-        self._issued.pop(k - self.horizon, None)  # nothing older is scored again
+        frame, means, blocks, finite, scales, offs = self._ring
+        issue = k - self._leads
+        slot = issue % len(frame)
+        li = np.flatnonzero(frame[slot] == issue)  # leads whose forecast of p(k) was made
+        if li.size:  # scored in one solve, under the raw blocks, with the scales issued
+            s = slot[li]
+            e = P[k] - means[s, :, li]  # (G, J, 3)
+            g, j = np.nonzero(finite[s, :, li] & seen[k] & np.isfinite(e).all(axis=2))
+            if g.size:
+                sg, lg = s[g], li[g]
+                d2 = squared_radii(e[g, j], blocks[sg, j, lg])
+                cal._update(offs[sg] + j * self.n_leads + lg, d2, scales[sg, j, lg])
 
     def _forecast(self, k: int, P: FloatArray) -> tuple[FloatArray, FloatArray]:
-        mean, blocks = self.base._forecast(k, P)
+        mean, raw = self.base._forecast(k, P)
         cal = self.calibrator
         if cal is None:  # pragma: no cover - set by _start
             raise ValueError("call run_trial")
         self._first = k if self._first is None else self._first
-        JL = blocks.shape[0] * self.n_leads
-        off = JL if self.early and k - self._first < self.early else 0  # the trial's phase
-        scale = cal.scales[off : off + JL].reshape(-1, self.n_leads).copy()  # (J, L)
-        self._issued[k] = (mean, blocks, scale, off)
-        return mean, blocks * scale[:, :, None, None]
+        J, L = raw.shape[:2]
+        off = J * L if self.early and k - self._first < self.early else 0  # trial's phase
+        scale = cal.scales[off : off + J * L].reshape(J, L)
+        frame, means, blocks, finite, scales, offs = self._ring
+        r = k % len(frame)
+        frame[r], means[r], blocks[r] = k, mean.reshape(J, L, 3), raw
+        scales[r], offs[r] = scale, off
+        finite[r] = np.isfinite(raw).all(axis=(2, 3))
+        return mean, raw * scale[:, :, None, None]
+
+    @property
+    def _leads(self) -> np.ndarray:
+        return np.asarray(self.leads, dtype=np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class Radii:
+    """What the calibration replays of one trial's forecasts (:func:`replay_coverage`):
+    the squared Mahalanobis radii `d2` (K, J, L) of the errors under the blocks (NaN
+    where not `valid`, (K, J)), at lead times `leads`: a fourteenth of the forecasts'
+    memory, so that a selection can keep them for every setting and fold."""
+
+    d2: FloatArray
+    valid: np.ndarray
+    leads: tuple[int, ...]
+
+    @classmethod
+    def of(cls, r: BodyForecast) -> Radii:
+        """The radii of forecasts `r`."""
+        (K, J), L = r.valid.shape, len(r.leads)
+        e = r.errors.reshape(K, J, L, 3)
+        d2 = np.full((K, J, L), np.nan)
+        d2[r.valid] = squared_radii(e[r.valid].reshape(-1, 3), r.covs[r.valid].reshape(-1, 3, 3)
+                                    ).reshape(-1, L)  # fmt: skip
+        return cls(d2, r.valid, r.leads)
 
 
 def replay_coverage(
-    runs: list[list[BodyForecast]],
+    runs: Sequence[Sequence[BodyForecast | Radii]],
     gamma: float,
     warm_start: Any = 1.0,
     level: float = 0.95,
@@ -152,15 +181,16 @@ def replay_coverage(
     would give around forecasts already made by its base: the calibration replayed, each
     forecast scored when its target arrives, h frames after it was issued.
 
-    `runs` are lists of one base's forecasts of consecutive trials (the calibration kept
-    across the trials of a run, as ``reset="keep"`` does; a new one for each run, e.g. a
-    validation fold); `warm_start` (L,) the base's scale per lead. The scores are those of
-    the valid rows (every joint's window and targets observed), which are what the
-    wrapper is scored on; a new skeleton restarts the calibration, as in the wrapper. The
-    replay is exact on complete data; with missing frames it approximates the wrapper,
-    which also learns from the targets of forecasts whose window had a gap (under the
-    base's block before it was widened for the gap). With `phases` > 0 the result is
-    (2, L): the coverage of the first `phases` frames of the trials, and of the others.
+    `runs` are lists of one base's forecasts (or their :class:`Radii`) of consecutive
+    trials (the calibration kept across the trials of a run, as ``reset="keep"`` does; a
+    new one for each run, e.g. a validation fold); `warm_start` (L,) the base's scale per
+    lead. The scores are those of the valid rows (every joint's window and targets
+    observed), which are what the wrapper is scored on; a new skeleton restarts the
+    calibration, as in the wrapper. The replay is exact on complete data; with missing
+    frames it approximates the wrapper, which also learns from the targets of forecasts
+    whose window had a gap (under the base's block before it was widened for the gap).
+    With `phases` > 0 the result is (2, L): the coverage of the first `phases` frames of
+    the trials, and of the others.
 
     Examples
     --------
@@ -184,25 +214,17 @@ def replay_coverage(
                 warm = np.tile(np.broadcast_to(np.asarray(warm_start, dtype=float), (L,)), n)
                 cal = ConformalCalibrator(n * L, level=level, gamma=gamma, window=window,
                                           warm_start=warm)  # fmt: skip
-            K, valid = len(r.valid), r.valid
-            e = r.errors.reshape(K, J, L, 3)
-            d2 = np.full((K, J, L), np.nan)
-            d2[valid] = squared_radii(e[valid].reshape(-1, 3), r.covs[valid].reshape(-1, 3, 3)
-                                      ).reshape(-1, L)  # fmt: skip
+            x = r if isinstance(r, Radii) else Radii.of(r)
+            K, valid, d2 = len(x.valid), x.valid, x.d2
             issued = np.empty((K, J, L))
             off = np.where(np.arange(K) < early, J * L, 0)  # the phase of each forecast
-            for i in range(K):
-                rows: list[int] = []
-                scores: list[float] = []
-                scale: list[float] = []
-                for li, h in enumerate(leads):
-                    if i >= h:
-                        j = np.flatnonzero(valid[i - h])
-                        rows += (off[i - h] + j * L + li).tolist()
-                        scores += d2[i - h, j, li].tolist()
-                        scale += issued[i - h, j, li].tolist()
-                if rows:
-                    cal._update(rows, scores, scale)
+            lead = np.asarray(leads)
+            for i in range(K):  # the forecasts whose targets arrive with forecast i
+                li = np.flatnonzero(i - lead >= 0)
+                g, j = np.nonzero(valid[i - lead[li]])  # (lead, joint) pairs of valid rows
+                if g.size:
+                    sg, lg = i - lead[li[g]], li[g]
+                    cal._update(off[sg] + j * L + lg, d2[sg, j, lg], issued[sg, j, lg])
                 issued[i] = cal.scales[off[i] : off[i] + J * L].reshape(J, L)
             inside = (d2 <= issued * chi2) & valid[:, :, None]
             first = np.arange(K) < phases
@@ -217,8 +239,8 @@ def replay_coverage(
 
 
 def choose_step(
-    runs: list[list[BodyForecast]], options: Any, warm_start: Any = 1.0, level: float = 0.95,
-    phases: int = 0,
+    runs: Sequence[Sequence[BodyForecast | Radii]], options: Any, warm_start: Any = 1.0,
+    level: float = 0.95, phases: int = 0,
 ) -> tuple[tuple[float, int], dict[tuple[float, int], float]]:  # fmt: skip
     """The ``(gamma, early)`` of `options` whose :func:`replay_coverage` on `runs` comes
     closest to `level` at its worst lead time (and, with `phases`, in its worse phase of

@@ -37,10 +37,8 @@ window's largest while :math:`\alpha_l \le 0` (the state says whether it did:
 
 from __future__ import annotations
 
-import bisect
 import copy
 import math
-from collections import deque
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -57,6 +55,7 @@ from ..gaussian import chi2_quantile
 from .aggregation import due
 from .base import Predictor
 from .checks import as_scales
+from .conformal_kernel import aci_round
 
 __all__ = ["ConformalCalibrator", "ConformalPredictor", "squared_radii"]
 
@@ -130,9 +129,12 @@ class ConformalCalibrator:
         #: scored rounds and misses per lead
         self.n_scored = np.zeros(L, dtype=np.int64)
         self.n_miss = np.zeros(L, dtype=np.int64)
-        # per lead: the scores in arrival order, and the same scores sorted
-        self._fifo: list[deque[float]] = [deque() for _ in range(L)]
-        self._sorted: list[list[float]] = [[] for _ in range(L)]
+        # per lead: the window's scores in arrival order (a ring from _head; no columns
+        # when the window is unbounded) and the same _count scores sorted
+        self._ring = np.zeros((L, self.window or 0))
+        self._head = np.zeros(L, dtype=np.int64)
+        self._count = np.zeros(L, dtype=np.int64)
+        self._sorted = np.zeros((L, self.window or 64))
         #: the covariance scale of each lead for the next forecast
         self.scales = self.warm_start.copy()
 
@@ -167,43 +169,39 @@ class ConformalCalibrator:
         rows = np.flatnonzero(m)
         self._update(rows.tolist(), s[rows].tolist(), c[rows].tolist())
 
-    def _update(self, rows: list[int], scores: list[float], issued: list[float]) -> None:
-        """:meth:`update` on the scored leads `rows` only (one Python step per lead: a
-        sorted window makes the quantile O(1) and the update O(window) memory moves)."""
-        g, target, chi2, cap, window = (
-            self.gamma,
-            self.target,
-            self.chi2,
-            self.max_scale,
-            self.window,
-        )
-        alpha, scales = self.alpha, self.scales
-        for j, s, c in zip(rows, scores, issued, strict=True):
-            miss = s > c * chi2
-            a = float(alpha[j]) + g * (target - miss)
-            alpha[j] = a
-            if a < self.alpha_min[j]:
-                self.alpha_min[j] = a
-            if a > self.alpha_max[j]:
-                self.alpha_max[j] = a
-            self.n_scored[j] += 1
-            self.n_miss[j] += miss
-            fifo, srt = self._fifo[j], self._sorted[j]
-            fifo.append(s)
-            bisect.insort(srt, s)
-            if window is not None and len(fifo) > window:
-                del srt[bisect.bisect_left(srt, fifo.popleft())]
-            n = len(srt)
-            rank = math.ceil((1.0 - a) * (n + 1))  # 1-based; > n: an infinite radius
-            if n < self.n_warm and a > 0:
-                scale = float(self.warm_start[j])
-            elif rank > n:  # the largest score seen, not an unbounded radius
-                scale = min(max(srt[-1] / chi2, 1.0 / cap), cap) if n else cap
-            elif rank < 1:  # alpha >= 1: an empty set
-                scale = 1.0 / cap
-            else:
-                scale = min(max(srt[rank - 1] / chi2, 1.0 / cap), cap)
-            scales[j] = scale
+    def _update(self, rows: Any, scores: Any, issued: Any) -> None:
+        """:meth:`update` on the scored leads `rows` only (unique), unchecked: one
+        compiled round over them (:func:`~nnrls.predictors.conformal_kernel.aci_round`;
+        a sorted window makes the quantile one read)."""
+        if "_fifo" in vars(self):  # a model file of the earlier layout (deques, lists)
+            self._migrate()
+        r = np.asarray(rows, dtype=np.int64)
+        if not r.size:
+            return
+        n = int(self._count.max()) + 1
+        if n > self._sorted.shape[1]:  # an unbounded window: room for one more score
+            grown = np.zeros((self.n_leads, 2 * self._sorted.shape[1]))
+            grown[:, : self._sorted.shape[1]] = self._sorted
+            self._sorted = grown
+        par = np.array([self.gamma, self.target, self.chi2, self.max_scale])
+        aci_round(r, np.asarray(scores, dtype=float), np.asarray(issued, dtype=float),
+                  self.alpha, self.alpha_min, self.alpha_max, self.n_scored, self.n_miss,
+                  self._ring, self._head, self._count, self._sorted, self.scales,
+                  self.warm_start, par, self.n_warm)  # fmt: skip
+
+    def _migrate(self) -> None:
+        """The earlier layout's windows (a deque and a sorted list per lead) as arrays."""
+        fifo: list[Any] = vars(self).pop("_fifo")
+        srt: list[list[float]] = vars(self).pop("_sorted")
+        L, n = self.n_leads, max([len(f) for f in fifo] + [1])
+        self._ring = np.zeros((L, self.window or 0))
+        self._head = np.zeros(L, dtype=np.int64)
+        self._count = np.array([len(f) for f in fifo], dtype=np.int64)
+        self._sorted = np.zeros((L, self.window or 2 * n))
+        for j in range(L):
+            self._sorted[j, : len(srt[j])] = srt[j]
+            if self.window:
+                self._ring[j, : len(fifo[j])] = list(fifo[j])
 
 
 def squared_radii(e: FloatArray, C: FloatArray) -> FloatArray:

@@ -34,7 +34,7 @@ def test_stages_fall_in_their_phases() -> None:
     assert phase_of("ti", "fit kalman-cv", body) == "sets fits"
     assert phase_of("ti", "selection (online)", body) == "sets selection"
     assert phase_of("ti", "mix-cv", body) == "sets methods"
-    assert phase_of("cmu-body", "simlpe networks", body) == "cmu-body simlpe networks"
+    assert phase_of("cmu-body", "simlpe networks", body) == "cmu-body networks"
     assert phase_of("kinect", "planning mix-cv", body) == "planning sets methods"
 
 

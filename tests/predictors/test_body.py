@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from nnrls.data.body import JOINT_GROUPS, BodyTrial, load_cmu_body
-from nnrls.evaluation.body import body_folds, score_body, take_of
+from nnrls.evaluation.body import score_body
+from nnrls.evaluation.body_selection import body_folds, take_of
 from nnrls.features import MLPFeatureMap
 from nnrls.predictors import ConstantVelocityPredictor, KalmanPredictor, SemiAdaptivePredictor
 from nnrls.predictors.body import (

@@ -13,7 +13,7 @@ import pytest
 from scipy.stats import chi2
 
 from nnrls.predictors.body import BodyForecast
-from nnrls.predictors.body_conformal import BodyConformalPredictor, replay_coverage
+from nnrls.predictors.body_conformal import BodyConformalPredictor, Radii, replay_coverage
 from nnrls.predictors.body_kinematic import BodyConstantVelocity, BodyZeroVelocity
 
 
@@ -96,6 +96,12 @@ def test_the_replay_gives_the_coverage_of_the_wrapper_run_online(gamma: float, e
     want = np.concatenate([covered_rows(r) for r in online]).mean(axis=0)
     got = replay_coverage([raw], gamma=gamma, early=early)
     np.testing.assert_allclose(got, want, atol=1e-12)
+    radii = [Radii.of(r) for r in raw]  # what a selection keeps: the same replay
+    np.testing.assert_array_equal(replay_coverage([radii], gamma=gamma, early=early), got)
+    e = raw[0].errors.reshape(*raw[0].valid.shape, 3, 3)  # (K, J, L, 3), L = 3 leads
+    d2 = np.einsum("kjli,kjli->kjl", e, (np.linalg.inv(raw[0].covs) @ e[..., None])[..., 0])
+    np.testing.assert_allclose(radii[0].d2[raw[0].valid], d2[raw[0].valid], rtol=1e-12)
+    assert np.isnan(radii[0].d2[~raw[0].valid]).all()
     by_phase = replay_coverage([raw], gamma=gamma, early=early, phases=30)
     first = np.concatenate([covered_rows(r, rows=slice(0, 30)) for r in online]).mean(axis=0)
     np.testing.assert_allclose(by_phase[0], first, atol=1e-12)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -208,3 +209,51 @@ def test_threshold_is_the_conformal_quantile_of_the_window() -> None:
         want = np.sort(last)[rank - 1] / chi2.ppf(0.9, 3) if 1 <= rank <= last.size else 1e4
         assert cal.scales[j] == pytest.approx(want, rel=1e-12)
         assert cal.n_scored[j] == np.isfinite(S[:, j]).sum()
+
+
+def _stream(cal: ConformalCalibrator, T: int, seed: int) -> np.ndarray:
+    """Scales after each of T rounds of scores with ties and a drift, 70 % scored."""
+    g = np.random.default_rng(seed)
+    out = []
+    for t in range(T):
+        s = g.chisquare(3, cal.n_leads) * (1 + (t % 300) / 60)
+        s[::2] = np.round(s[::2], 1)  # ties in the window
+        cal.update(s, cal.scales * g.uniform(0.8, 1.2, cal.n_leads), g.random(cal.n_leads) < 0.7)
+        out.append(cal.scales.copy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("window", [40, None])
+def test_the_compiled_round_equals_the_interpreted_one_and_a_literal_window(
+    window: int | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from nnrls.predictors import conformal, conformal_kernel
+
+    a = ConformalCalibrator(4, level=0.9, gamma=0.05, window=window)
+    sa = _stream(a, 400, 3)  # unbounded: the sorted window grows past its first 64 slots
+    monkeypatch.setattr(conformal, "aci_round", conformal_kernel._aci_round)
+    b = ConformalCalibrator(4, level=0.9, gamma=0.05, window=window)
+    np.testing.assert_array_equal(_stream(b, 400, 3), sa)
+    for cal in (a, b):
+        for j in range(4):
+            n = int(cal._count[j])
+            assert n == min(cal.n_scored[j], window or n)
+            last = np.sort(cal._sorted[j, :n])
+            np.testing.assert_array_equal(cal._sorted[j, :n], last)  # kept sorted
+            if window:  # the ring holds the same scores, oldest at the head
+                np.testing.assert_array_equal(np.sort(cal._ring[j]), last)
+
+
+def test_a_calibrator_of_the_earlier_layout_continues_as_a_fresh_one() -> None:
+    from collections import deque
+
+    a = ConformalCalibrator(3, gamma=0.05, window=30)
+    _stream(a, 50, 4)
+    old = copy.deepcopy(a)  # the earlier layout: a deque and a sorted list per lead
+    ring = [np.roll(a._ring[j], -int(a._head[j]))[: a._count[j]] for j in range(3)]
+    vars(old).update(_fifo=[deque(r.tolist()) for r in ring],
+                     _sorted=[a._sorted[j, : a._count[j]].tolist() for j in range(3)])  # fmt: skip
+    for name in ("_ring", "_head", "_count"):
+        delattr(old, name)
+    np.testing.assert_array_equal(_stream(old, 100, 5), _stream(a, 100, 5))
+    assert "_fifo" not in vars(old)

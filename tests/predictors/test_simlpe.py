@@ -182,7 +182,7 @@ def test_selection_chooses_from_the_grid(rng: np.random.Generator) -> None:
                        5, LEADS)  # fmt: skip
         nets[f] = train_simlpe(P, Y, LEADS, TINY)
     from nnrls.evaluation import body_simlpe
-    from nnrls.evaluation.body import ACI_STEPS
+    from nnrls.evaluation.body_selection import ACI_STEPS
 
     old = dict(body_simlpe.SIMLPE_HISTORY)
     body_simlpe.SIMLPE_HISTORY["synthetic-body"] = 5
