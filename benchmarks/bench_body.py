@@ -118,7 +118,6 @@ def run_case(J: int, rounds: int, frames: int, body_epochs: int | None) -> list[
     t_net = time.perf_counter() - t0
     a = Adaptation(1.0, 0.998, "trial")
     rls = simlpe_rls(w, a, train_set)
-    rls_np = simlpe_rls(w, a, train_set, backend="numpy")
     preds: dict[str, Any] = {
         "simlpe": SiMLPePredictor(w).fit(train_set),
         "simlpe-rls": rls,
@@ -126,7 +125,8 @@ def run_case(J: int, rounds: int, frames: int, body_epochs: int | None) -> list[
         "rls-paa-cv": BodyRLSPredictor(net, F0=gain_unit(net, train_set)).fit(train_set),
         "kalman-cv": BodyKalmanCV(horizon=leads),
     }
-    if BACKEND != "numpy":
+    if BACKEND != "numpy":  # the same rows in numpy too
+        rls_np = simlpe_rls(w, a, train_set, backend="numpy")
         preds["simlpe-rls/numpy"] = rls_np
         preds["simlpe-rls+cal/numpy"] = BodyConformalPredictor(rls_np, gamma=0.02, early=30)
     L = len(leads)

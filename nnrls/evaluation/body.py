@@ -181,7 +181,9 @@ def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: A
             "dims": dkey, "grid": [asdict(a) for a in _grid(quick)],
             "windows": MAX_WINDOWS, "v": __version__,
             "code": code_hash(*TRAINING_CODE, "evaluation/body.py", "predictors/body.py",
-                              "predictors/body_conformal.py")}  # fmt: skip
+                              "predictors/body_conformal.py",
+                              "predictors/conformal.py", "predictors/conformal_kernel.py",
+                              "evaluation/body_selection.py")}  # fmt: skip
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
     return cache_dir() / "selection" / f"{train.name}-{key}.json"
 

@@ -14,8 +14,9 @@ next run (:func:`estimate_seconds`) adds up, for the stages it will run:
 
 then spreads each phase (networks, fits, selection, methods; the whole body and the
 planning lead times each in their own phases) over the workers, at least its longest
-task, and adds the measured overhead of a run (data loading, reports, figures) per data
-set, times the data sets of this run. Before
+task, and adds the measured overhead of a run (data loading, reports, figures, and what
+the phase model misses) per data set, times the data sets of this run: that of the last
+cold run for a run that makes networks or selections, of the last warm run otherwise. Before
 this machine has measured anything, the book shipped with the package is used
 (``reference_costs.csv``: measured on a 2-core machine with ``benchmarks/
 bench_evaluate.py --write-costs``); the first run then replaces it by measurements made
@@ -119,11 +120,14 @@ class CostBook:
         longest = statistics.median(r[2] for r in rates)
         return rate * s.frames, tasks, longest * s.frames
 
-    def overhead(self, quick: bool, n_sets: int | None = None) -> float:
-        """The measured seconds of a run outside its tasks (loading the data, reports,
-        figures): of the measured run, or scaled to a run of `n_sets` data sets (the
+    def overhead(self, quick: bool, n_sets: int | None = None, cold: bool = True) -> float:
+        """The measured seconds of a run outside what its phases explain (loading the
+        data, reports, figures, and the phase model's shortfall: larger when networks
+        and selections are made), of the last measured run that was cold (or warm, as
+        `cold` says; the other if none), or scaled to a run of `n_sets` data sets (the
         book keeps how many data sets the measured run had)."""
-        hit = self.rows.get((quick, "*", "*", "overhead", True))
+        hit = self.rows.get((quick, "*", "*", "overhead", cold))
+        hit = hit or self.rows.get((quick, "*", "*", "overhead", not cold))
         if hit is None:
             return 0.0
         return hit[0] if n_sets is None else hit[0] / max(1, hit[1]) * n_sets
@@ -194,7 +198,8 @@ def estimate_seconds(
         stage = s.stage if s.lead_set != "planning" else f"planning {s.stage}"
         rows.append((phase_of(s.dataset, stage, body), sec, tasks, longest))
     n_sets = len({s.dataset for s in planned})
-    return wall_seconds(rows, jobs, book.overhead(quick, n_sets))
+    cold = any(s.cold for s in planned)
+    return wall_seconds(rows, jobs, book.overhead(quick, n_sets, cold))
 
 
 def record(
@@ -241,7 +246,9 @@ def record(
         phases.append((phase_of(dataset, shown, body), sum(secs), len(secs), max(secs)))
     over = max(0.0, wall - wall_seconds(phases, jobs, 0.0))
     n_sets = max(1, len({str(t["dataset"]) for t in timings}))  # what the overhead covers
-    rows[(quick, "*", "*", "overhead", True)] = (over, n_sets, over, 0)
+    run_cold = any(cold.values()) if cold else True  # a cold run's, or a warm run's
+    rows[(quick, "*", "*", "overhead", run_cold)] = (over, n_sets, over, 0)
+    rows[(quick, "*", "*", "last run", True)] = (float(run_cold), 1, 0.0, 0)
     target = path or cache_dir() / "costs.csv"
     try:
         _write(target, rows)
@@ -267,7 +274,8 @@ def add_overhead(*, quick: bool, seconds: float, path: Path | None = None) -> No
         return
     try:
         rows = _parse(target.read_text())
-        key = (quick, "*", "*", "overhead", True)
+        last = rows.get((quick, "*", "*", "last run", True), (1.0, 1, 0.0, 0))
+        key = (quick, "*", "*", "overhead", bool(last[0]))  # the last run's
         old = rows.get(key, (0.0, 1, 0.0, 0))
         sec = old[0] + max(0.0, float(seconds))
         rows[key] = (sec, old[1], sec, 0)

@@ -122,6 +122,7 @@ class ConformalCalibrator:
     def reset(self) -> None:
         """Forget every score and return to the warm start."""
         L = self.n_leads
+        vars(self).pop("_fifo", None)  # the windows of an earlier layout go too
         #: :math:`\alpha_l` per lead, and the extremes it has taken
         self.alpha = np.full(L, self.target)
         self.alpha_min = self.alpha.copy()
@@ -179,7 +180,7 @@ class ConformalCalibrator:
         if not r.size:
             return
         n = int(self._count.max()) + 1
-        if n > self._sorted.shape[1]:  # an unbounded window: room for one more score
+        if self.window is None and n > self._sorted.shape[1]:  # room for one more score
             grown = np.zeros((self.n_leads, 2 * self._sorted.shape[1]))
             grown[:, : self._sorted.shape[1]] = self._sorted
             self._sorted = grown
@@ -194,6 +195,10 @@ class ConformalCalibrator:
         fifo: list[Any] = vars(self).pop("_fifo")
         srt: list[list[float]] = vars(self).pop("_sorted")
         L, n = self.n_leads, max([len(f) for f in fifo] + [1])
+        if len(fifo) != L or len(srt) != L or [len(f) for f in fifo] != [len(x) for x in srt]:
+            raise ValueError(f"the calibrator's windows do not fit its {L} leads (edited)")
+        if self.window is not None and n > self.window:
+            raise ValueError(f"a window of the calibrator holds more than {self.window} scores")
         self._ring = np.zeros((L, self.window or 0))
         self._head = np.zeros(L, dtype=np.int64)
         self._count = np.array([len(f) for f in fifo], dtype=np.int64)
@@ -203,14 +208,46 @@ class ConformalCalibrator:
             if self.window:
                 self._ring[j, : len(fifo[j])] = list(fifo[j])
 
+    def check_state(self) -> None:
+        """Raise ValueError unless the state's arrays fit the options (a model file's
+        calibrator is checked so before it is used: the compiled round does not check
+        bounds); a calibrator of the earlier layout is migrated first."""
+        if "_fifo" in vars(self):
+            self._migrate()
+        L, w = self.n_leads, self.window
+        cap = self._sorted.shape[1] if isinstance(self._sorted, np.ndarray) else -1
+        shapes = {"alpha": (L,), "alpha_min": (L,), "alpha_max": (L,), "scales": (L,),
+                  "warm_start": (L,), "n_scored": (L,), "n_miss": (L,), "_head": (L,),
+                  "_count": (L,), "_ring": (L, w or 0), "_sorted": (L, cap)}  # fmt: skip
+        for name, shape in shapes.items():
+            a = getattr(self, name, None)
+            kind = "i" if name in ("n_scored", "n_miss", "_head", "_count") else "f"
+            if not (isinstance(a, np.ndarray) and a.shape == shape and a.dtype.kind == kind
+                    and a.dtype.itemsize == 8 and a.flags.c_contiguous):  # fmt: skip
+                raise ValueError(f"the calibrator's {name} must be a {shape} array of "
+                                 f"{'int64' if kind == 'i' else 'float64'}")  # fmt: skip
+        head, count = self._head, self._count
+        if cap < (w or 1) or (count < 0).any() or (count > (w or cap)).any():
+            raise ValueError("the calibrator's window counts do not fit its windows")
+        if ((head < 0) | (head >= max(w or 1, 1)) | ((w is None) & (head != 0))).any():
+            raise ValueError("the calibrator's window heads do not fit its windows")
+        full = np.arange(cap)[None, :] < count[:, None]
+        if not (np.isfinite(self._sorted[full]).all() and (self._sorted[full] >= 0).all()):
+            raise ValueError("the calibrator's windows hold scores that are not >= 0")
+
 
 def squared_radii(e: FloatArray, C: FloatArray) -> FloatArray:
     """Squared Mahalanobis radii :math:`e_n^T C_n^{-1} e_n` of errors (n, d) under blocks
     (n, d, d) (a singular block by its pseudo-inverse): the scores of the calibration."""
     try:
         out: FloatArray = np.sum(e * np.linalg.solve(C, e[..., None])[..., 0], axis=-1)
-    except np.linalg.LinAlgError:  # a singular block: its pseudo-inverse
-        out = np.einsum("ni,nij,nj->n", e, np.linalg.pinv(C), e)
+    except np.linalg.LinAlgError:  # a singular block: its pseudo-inverse, the others solved
+        out = np.empty(len(e))
+        for i in range(len(e)):
+            try:
+                out[i] = np.sum(e[i] * np.linalg.solve(C[i], e[i][:, None])[:, 0])
+            except np.linalg.LinAlgError:
+                out[i] = e[i] @ np.linalg.pinv(C[i]) @ e[i]
     return out
 
 

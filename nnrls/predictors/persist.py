@@ -292,6 +292,11 @@ def _check_options(pred: Any, p: Path) -> None:
     for obj in reversed(list(model_parts(pred))):  # parts first: the edited one is named
         if isinstance(obj, Predictor | BodyPredictor | ConformalCalibrator):
             _remake(obj, p)
+        if isinstance(obj, ConformalCalibrator):  # its windows, before any compiled round
+            try:
+                obj.check_state()
+            except (TypeError, ValueError, AttributeError) as exc:
+                raise ValueError(f"{p}: its calibrator's state is not valid: {exc}") from exc
 
 
 def _remake(obj: Any, p: Path) -> None:

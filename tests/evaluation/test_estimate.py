@@ -10,6 +10,7 @@ import pytest
 from nnrls.evaluation.estimate import (
     CostBook,
     PlannedStage,
+    add_overhead,
     estimate_seconds,
     format_minutes,
     phase_of,
@@ -98,3 +99,25 @@ def test_minutes_read_as_a_person_says_them() -> None:
     assert format_minutes(42.0) == "about 40 s"
     assert format_minutes(400.0) == "about 7 min"
     assert format_minutes(float("nan")).startswith("unknown")
+
+
+def test_a_warm_run_is_estimated_with_a_warm_runs_overhead(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A cold run's overhead (the phase model's shortfall where networks and selections
+    are made: a full cold run explained 3,612 of 4,103 s) is not a warm run's."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
+    frames = {("ti", "train"): 1000, ("ti", "test"): 250}
+    cold_t = [{"seed": 0, "dataset": "ti", "stage": "selection", "seconds": 12.0},
+              {"seed": 0, "dataset": "ti", "stage": "mix-cv", "seconds": 3.0}]  # fmt: skip
+    record(cold_t, quick=False, jobs=2, wall=40.0, cold={"ti": True}, frames=frames)
+    warm_t = [{"seed": 0, "dataset": "ti", "stage": "mix-cv", "seconds": 3.0}]
+    record(warm_t, quick=False, jobs=2, wall=5.0, cold={"ti": False}, frames=frames)
+    add_overhead(quick=False, seconds=1.0)  # the reports of the last (warm) run
+    book = CostBook.load()
+    assert book.overhead(False, cold=True) == pytest.approx(25.0)  # 40 - (12 + 3)
+    assert book.overhead(False, cold=False) == pytest.approx(3.0)  # 5 - 3, + 1
+    warm = [PlannedStage("ti", "selection", False, 1000), PlannedStage("ti", "mix-cv", False, 250)]
+    assert estimate_seconds(warm, quick=False, jobs=2) == pytest.approx(6.0)
+    cold = [PlannedStage("ti", "selection", True, 1000), PlannedStage("ti", "mix-cv", True, 250)]
+    assert estimate_seconds(cold, quick=False, jobs=2) == pytest.approx(40.0)

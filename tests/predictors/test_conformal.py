@@ -255,5 +255,10 @@ def test_a_calibrator_of_the_earlier_layout_continues_as_a_fresh_one() -> None:
                      _sorted=[a._sorted[j, : a._count[j]].tolist() for j in range(3)])  # fmt: skip
     for name in ("_ring", "_head", "_count"):
         delattr(old, name)
+    twin = copy.deepcopy(old)
     np.testing.assert_array_equal(_stream(old, 100, 5), _stream(a, 100, 5))
     assert "_fifo" not in vars(old)
+    twin.reset()  # forgets the earlier layout's windows too
+    fresh = ConformalCalibrator(3, gamma=0.05, window=30)
+    np.testing.assert_array_equal(_stream(twin, 60, 6), _stream(fresh, 60, 6))
+    assert fresh._sorted.shape == (3, 30)  # a bounded window never grows

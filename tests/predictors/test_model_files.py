@@ -516,3 +516,31 @@ def test_an_edited_horizon_of_a_nested_predictor_is_refused(
     rewrite(path, change)
     with pytest.raises(ValueError, match="horizon"):
         load_predictor(path)
+
+
+def _array_key(tree: Any, name: str) -> str:
+    """The array key of the first attribute `name` in a state tree."""
+    for n in nodes(tree):
+        v = n.get(name)
+        if isinstance(v, dict) and v.get("$") == "array":
+            return str(v["key"])
+    raise KeyError(name)
+
+
+@pytest.mark.parametrize(("name", "value"), [("_head", 10**5), ("_count", 9), ("_count", -1)])
+def test_a_calibrator_whose_windows_do_not_fit_is_refused(
+    tmp_path: Path, name: str, value: int
+) -> None:
+    """The compiled calibration round does not check bounds: the loader does."""
+    from nnrls.predictors import ConformalPredictor, ConstantVelocityPredictor
+
+    P = np.cumsum(np.random.default_rng(1).normal(0, 0.01, (300, 3)), axis=0)
+    cp = ConformalPredictor(ConstantVelocityPredictor(horizon=2, cov=1e-6), window=8)
+    cp.run_trial(P, label=1)
+    path = cp.save(tmp_path / "m.npz")
+    load_predictor(path)  # as saved: fine
+    with zipfile.ZipFile(path) as z:
+        state = json.loads(z.read("state.json"))
+    rewrite(path, **{_array_key(state, name): np.full(2, value, dtype=np.int64)})
+    with pytest.raises(ValueError, match=r"m\.npz: its calibrator's state is not valid"):
+        load_predictor(path)
