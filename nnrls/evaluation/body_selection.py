@@ -85,8 +85,8 @@ class BodySelection:
                    int(d.get("aci_early", 0)))  # fmt: skip
 
 
-#: One fold of a selection: per setting of the grid, the held-out MPJPE (cm) and the
-#: radii of the held-out forecasts (what the calibration's choice replays).
+# One fold of a selection: per setting of the grid, the held-out MPJPE (cm) and the
+# radii of the held-out forecasts (what the calibration's choice replays).
 FoldRuns = tuple[list[float], list[list[Radii]]]
 
 
