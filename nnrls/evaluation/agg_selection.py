@@ -14,17 +14,20 @@ with kept weights), not by the folds; the folds choose within it."""
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from .._validation import FloatArray
 from ..data import TrajectorySet
 from ..features import MLPFeatureMap
 from ..predictors import AggregatePredictor, KalmanPredictor, Predictor, SemiAdaptivePredictor
+from ..predictors.guard import guarded
 
-__all__ = ["AGGREGATIONS", "AGG_FRAMES", "WARM_FRAMES", "baseline_experts", "build_aggregate",
-           "spread_trials"]  # fmt: skip
+__all__ = ["AGGREGATIONS", "AGG_FRAMES", "WARM_FRAMES", "Replay", "baseline_experts",
+           "build_aggregate", "record", "spread_trials"]  # fmt: skip
 
 #: The aggregation settings of ``mix-cv`` the folds choose from: (rule, reset).
 AGGREGATIONS: tuple[tuple[str, str], ...] = (
@@ -94,22 +97,101 @@ def build_aggregate(
     train: TrajectorySet,
     setting: tuple[str, str],
     warm_frames: int = WARM_FRAMES,
+    warm: TrajectorySet | None = None,
 ) -> AggregatePredictor:
     """The aggregation of `experts` (a function making them afresh) with `setting`
     (rule, reset). With kept weights (``reset="keep"`` or ``"label"``) they are warmed
     up on up to `warm_frames` frames of whole trials of `train` (:func:`spread_trials`:
-    every label in turn), so that its first forecasts are not an equal-weight average of
+    every label in turn; `warm`: those trials, when the caller has them), so that its
+    first forecasts are not an equal-weight average of
     experts of which some diverge at long lead times; the experts then start again as
     fitted and the regret record is cleared. With ``reset="trial"`` every trial starts
     from equal weights (no warm-up)."""
     method, reset = setting
     agg = AggregatePredictor(experts(), method=method, reset=reset)  # type: ignore[arg-type]
     if reset != "trial":
-        for tr in spread_trials(train, warm_frames):
+        for tr in spread_trials(train, warm_frames) if warm is None else warm:
             agg.run_trial(tr.positions, tr.label)
         agg.experts = experts()  # the experts start as fitted, the weights warm
         agg.clear_regret()
     return agg
+
+
+@dataclass(frozen=True, eq=False)
+class _Track:
+    """An expert's run over one trial: whether it was ready at each frame, and its
+    forecast there (T, 3L) and (T, 3L, 3L) (read-only: shared, never copied)."""
+
+    ready: np.ndarray
+    means: FloatArray
+    covs: FloatArray
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> _Track:
+        return self
+
+
+@guarded(full=True)  # one guard for the whole run (a guarded call per frame costs more)
+def record(expert: Predictor, trials: TrajectorySet) -> tuple[_Track, ...]:
+    """`expert` run over `trials` in order as an aggregation runs its experts under the
+    causal protocol: each frame observed, then its forecast asked for if it is ready."""
+    L3 = 3 * expert.n_leads
+    out = []
+    for tr in trials:
+        P = tr.positions
+        ready = np.zeros(len(P), dtype=bool)
+        means, covs = np.full((len(P), L3), np.nan), np.full((len(P), L3, L3), np.nan)
+        expert.causal = True
+        expert.start(tr.label)
+        for k in range(len(P)):
+            expert.observe(P[k])
+            if expert.ready:
+                ready[k] = True
+                means[k], covs[k] = expert.forecast()
+        for a in (ready, means, covs):
+            a.flags.writeable = False
+        out.append(_Track(ready, means, covs))
+    return tuple(out)
+
+
+class Replay(Predictor):
+    """The forecasts of an expert recorded by :func:`record`, replayed trial by trial:
+    the aggregation settings scored on a fold share their experts' runs (the experts'
+    forecasts do not depend on the weights)."""
+
+    imputes = False  # the recorded forecasts are as issued
+
+    def __init__(self, like: Predictor, tracks: tuple[_Track, ...]) -> None:
+        super().__init__(like.n_past, like.leads)
+        self.name, self.adaptive = like.name, like.adaptive
+        self.min_history, self.fitted_fps = like.min_history, like.fitted_fps
+        self._tracks = tracks
+        self._trial = -1
+
+    def _start(self) -> None:
+        self._trial += 1
+        if self._trial >= len(self._tracks):
+            raise ValueError(f"{self.name}: only {len(self._tracks)} trials were recorded")
+
+    @property
+    def ready(self) -> bool:
+        """Whether the recorded expert was ready at this frame."""
+        k = self.k
+        return k >= 0 and bool(self._tracks[self._trial].ready[k])
+
+    def _forecast(self) -> tuple[FloatArray, FloatArray]:
+        t = self._tracks[self._trial]
+        return t.means[self.k].copy(), t.covs[self.k].copy()
+
+    def fit(self, train: Any) -> Replay:
+        """Nothing to fit: the forecasts are recorded."""
+        return self
+
+
+def _replays(
+    parts: list[Predictor], tracks: Sequence[Sequence[tuple[_Track, ...]]], which: int
+) -> Callable[[], list[Predictor]]:
+    """A function making the experts of `parts` as replays of their `which` recorded run."""
+    return lambda: [Replay(p, t[which]) for p, t in zip(parts, tracks, strict=True)]
 
 
 def _select_aggregation(
@@ -139,12 +221,13 @@ def _select_aggregation(
         cv = ConstantVelocityPredictor(n_past=net.n_past, horizon=net.leads).fit(fit)
         parts = [rls, static, kalman["kalman-cv"], kalman["kalman-ca"], cv]
         parts += baseline_experts(fold_nets[("paper", f)], cand, fit, net.n_past, net.leads)
-
-        def experts(parts: list[Predictor] = parts) -> list[Predictor]:
-            return [copy.deepcopy(p) for p in parts]
-
+        # the experts' runs, once for every setting: the warm-up's, then the held-out's
+        # (the experts start again as fitted after the warm-up, as build_aggregate does)
+        warm = spread_trials(fit, frames)
+        tracks = [(record(copy.deepcopy(p), warm), record(copy.deepcopy(p), held)) for p in parts]
         for setting in AGGREGATIONS:
-            agg = build_aggregate(experts, fit, setting, frames)
+            agg = build_aggregate(_replays(parts, tracks, 0), fit, setting, frames, warm)
+            agg.experts = _replays(parts, tracks, 1)()
             value = _msee_cm2(_run(agg, held))
             scores[setting].append(value)
             rows.append(_row(dataset, f"mix-cv {setting[0]} {setting[1]}", f, "msee_cm2", value))

@@ -72,6 +72,7 @@ from .agg_selection import (
     build_aggregate,
     spread_trials,
 )
+from .grid_pass import grid_msee
 from .online_selection import GUARD, MAX_FRAMES, ONLINE_GRID, QUICK_ONLINE_GRID
 
 __all__ = [
@@ -318,6 +319,8 @@ class Selection:
 SELECTION_CODE = (
     "evaluation/selection.py",
     "evaluation/online_selection.py",
+    "evaluation/agg_selection.py",
+    "evaluation/grid_pass.py",
     "predictors/aggregation.py",
     "predictors/semi_adaptive.py",
 )
@@ -424,9 +427,14 @@ def select(
         for f, (fit_idx, held_idx) in enumerate(folds):
             fit, held = _subset(train, fit_idx), _held(train, held_idx, quick)
             net = fold_nets[(cand, f)]
-            for a in grid:
+
+            def one(a: Adaptation, net: MLPFeatureMap = net, fit: TrajectorySet = fit,
+                    held: TrajectorySet = held) -> float:  # fmt: skip
                 pred = selected_network_predictor(net, a, fit, backend=backend, msee="off")
-                value = _msee_cm2(_run(pred, held))
+                return _msee_cm2(_run(pred, held))
+
+            values = grid_msee(net, grid, gain_unit(net, fit), held, one)  # one bank pass
+            for a, value in zip(grid, values, strict=True):
                 scores.setdefault((cand, a), []).append(value)
                 rows.append(_row(dataset, f"{cand} {a.label}", f, "msee_cm2", value))
     means = {key: float(np.mean(v)) for key, v in scores.items()}
