@@ -27,7 +27,7 @@ from ..predictors import AggregatePredictor, KalmanPredictor, Predictor, SemiAda
 from ..predictors.guard import guarded
 
 __all__ = ["AGGREGATIONS", "AGG_FRAMES", "WARM_FRAMES", "Replay", "baseline_experts",
-           "build_aggregate", "record", "spread_trials"]  # fmt: skip
+           "build_aggregate", "record_expert", "spread_trials"]  # fmt: skip
 
 #: The aggregation settings of ``mix-cv`` the folds choose from: (rule, reset).
 AGGREGATIONS: tuple[tuple[str, str], ...] = (
@@ -98,30 +98,34 @@ def build_aggregate(
     setting: tuple[str, str],
     warm_frames: int = WARM_FRAMES,
     warm: TrajectorySet | None = None,
+    after: Callable[[], list[Predictor]] | None = None,
 ) -> AggregatePredictor:
     """The aggregation of `experts` (a function making them afresh) with `setting`
     (rule, reset). With kept weights (``reset="keep"`` or ``"label"``) they are warmed
     up on up to `warm_frames` frames of whole trials of `train` (:func:`spread_trials`:
-    every label in turn; `warm`: those trials, when the caller has them), so that its
-    first forecasts are not an equal-weight average of
+    every label in turn; `warm`, when given, are the warm-up trials instead), so that
+    its first forecasts are not an equal-weight average of
     experts of which some diverge at long lead times; the experts then start again as
-    fitted and the regret record is cleared. With ``reset="trial"`` every trial starts
-    from equal weights (no warm-up)."""
+    fitted (made by `after` when given: a replay of their runs on the trials to come) and
+    the regret record is cleared. With ``reset="trial"`` every trial starts from equal
+    weights (no warm-up)."""
     method, reset = setting
     agg = AggregatePredictor(experts(), method=method, reset=reset)  # type: ignore[arg-type]
     if reset != "trial":
         for tr in spread_trials(train, warm_frames) if warm is None else warm:
             agg.run_trial(tr.positions, tr.label)
-        agg.experts = experts()  # the experts start as fitted, the weights warm
         agg.clear_regret()
+    if reset != "trial" or after is not None:
+        agg.experts = (after or experts)()  # the experts start as fitted, the weights warm
     return agg
 
 
 @dataclass(frozen=True, eq=False)
 class _Track:
-    """An expert's run over one trial: whether it was ready at each frame, and its
-    forecast there (T, 3L) and (T, 3L, 3L) (read-only: shared, never copied)."""
+    """An expert's run over one trial (`label`): whether it was ready at each frame, and
+    its forecast there (T, 3L) and (T, 3L, 3L) (read-only: shared, never copied)."""
 
+    label: int
     ready: np.ndarray
     means: FloatArray
     covs: FloatArray
@@ -131,7 +135,7 @@ class _Track:
 
 
 @guarded(full=True)  # one guard for the whole run (a guarded call per frame costs more)
-def record(expert: Predictor, trials: TrajectorySet) -> tuple[_Track, ...]:
+def record_expert(expert: Predictor, trials: TrajectorySet) -> tuple[_Track, ...]:
     """`expert` run over `trials` in order as an aggregation runs its experts under the
     causal protocol: each frame observed, then its forecast asked for if it is ready."""
     L3 = 3 * expert.n_leads
@@ -149,14 +153,15 @@ def record(expert: Predictor, trials: TrajectorySet) -> tuple[_Track, ...]:
                 means[k], covs[k] = expert.forecast()
         for a in (ready, means, covs):
             a.flags.writeable = False
-        out.append(_Track(ready, means, covs))
+        out.append(_Track(int(tr.label), ready, means, covs))
     return tuple(out)
 
 
 class Replay(Predictor):
-    """The forecasts of an expert recorded by :func:`record`, replayed trial by trial:
-    the aggregation settings scored on a fold share their experts' runs (the experts'
-    forecasts do not depend on the weights)."""
+    """The forecasts of an expert recorded by :func:`record_expert`, replayed trial by
+    trial (the same trials, in order, under the causal protocol; anything else is
+    refused): the aggregation settings scored on a fold share their experts' runs (the
+    experts' forecasts do not depend on the weights)."""
 
     imputes = False  # the recorded forecasts are as issued
 
@@ -165,12 +170,28 @@ class Replay(Predictor):
         self.name, self.adaptive = like.name, like.adaptive
         self.min_history, self.fitted_fps = like.min_history, like.fitted_fps
         self._tracks = tracks
-        self._trial = -1
+        self._trial, self._frames = -1, 0
 
     def _start(self) -> None:
-        self._trial += 1
-        if self._trial >= len(self._tracks):
+        t = self._trial + 1
+        if not self.causal:
+            raise ValueError(f"{self.name}: a replay runs under the causal protocol only")
+        if t >= len(self._tracks):
             raise ValueError(f"{self.name}: only {len(self._tracks)} trials were recorded")
+        if t > 0 and self._frames != len(self._tracks[t - 1].ready):
+            raise ValueError(f"{self.name}: trial {t - 1} was recorded with "
+                             f"{len(self._tracks[t - 1].ready)} frames, "
+                             f"{self._frames} were replayed")  # fmt: skip
+        if self._label != self._tracks[t].label:
+            raise ValueError(f"{self.name}: trial {t} was recorded with label "
+                             f"{self._tracks[t].label}, not {self._label}")  # fmt: skip
+        self._trial, self._frames = t, 0
+
+    def _observed(self) -> None:
+        self._frames = self.k + 1
+        if self.k >= len(self._tracks[self._trial].ready):
+            raise ValueError(f"{self.name}: trial {self._trial} was recorded with "
+                             f"{len(self._tracks[self._trial].ready)} frames")  # fmt: skip
 
     @property
     def ready(self) -> bool:
@@ -181,10 +202,6 @@ class Replay(Predictor):
     def _forecast(self) -> tuple[FloatArray, FloatArray]:
         t = self._tracks[self._trial]
         return t.means[self.k].copy(), t.covs[self.k].copy()
-
-    def fit(self, train: Any) -> Replay:
-        """Nothing to fit: the forecasts are recorded."""
-        return self
 
 
 def _replays(
@@ -224,10 +241,11 @@ def _select_aggregation(
         # the experts' runs, once for every setting: the warm-up's, then the held-out's
         # (the experts start again as fitted after the warm-up, as build_aggregate does)
         warm = spread_trials(fit, frames)
-        tracks = [(record(copy.deepcopy(p), warm), record(copy.deepcopy(p), held)) for p in parts]
+        tracks = [(record_expert(copy.deepcopy(p), warm), record_expert(copy.deepcopy(p), held))
+                  for p in parts]  # fmt: skip
         for setting in AGGREGATIONS:
-            agg = build_aggregate(_replays(parts, tracks, 0), fit, setting, frames, warm)
-            agg.experts = _replays(parts, tracks, 1)()
+            agg = build_aggregate(_replays(parts, tracks, 0), fit, setting, frames, warm,
+                                  after=_replays(parts, tracks, 1))  # fmt: skip
             value = _msee_cm2(_run(agg, held))
             scores[setting].append(value)
             rows.append(_row(dataset, f"mix-cv {setting[0]} {setting[1]}", f, "msee_cm2", value))

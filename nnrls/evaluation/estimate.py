@@ -120,14 +120,18 @@ class CostBook:
         longest = statistics.median(r[2] for r in rates)
         return rate * s.frames, tasks, longest * s.frames
 
-    def overhead(self, quick: bool, n_sets: int | None = None, cold: bool = True) -> float:
+    def overhead(
+        self, quick: bool, n_sets: int | None = None, cold: bool = True, kind: str = "*"
+    ) -> float:
         """The measured seconds of a run outside what its phases explain (loading the
         data, reports, figures, and the phase model's shortfall: larger when networks
         and selections are made), of the last measured run that was cold (or warm, as
         `cold` says; the other if none), or scaled to a run of `n_sets` data sets (the
-        book keeps how many data sets the measured run had)."""
-        hit = self.rows.get((quick, "*", "*", "overhead", cold))
-        hit = hit or self.rows.get((quick, "*", "*", "overhead", not cold))
+        book keeps how many data sets the measured run had). `kind` ``"fit"``: of
+        ``nnrls train --data`` (an evaluation's when no fit was measured)."""
+        keys = [(quick, k, "*", "overhead", c) for k in dict.fromkeys((kind, "*"))
+                for c in (cold, not cold)]  # fmt: skip
+        hit = next((self.rows[k] for k in keys if k in self.rows), None)
         if hit is None:
             return 0.0
         return hit[0] if n_sets is None else hit[0] / max(1, hit[1]) * n_sets
@@ -181,10 +185,12 @@ def estimate_seconds(
     jobs: int,
     body: Iterable[str] = (),
     book: CostBook | None = None,
+    kind: str = "*",
 ) -> float:
     """The wall seconds of a run of the `planned` stages on `jobs` workers; NaN when a
     stage that does work has no measured cost to go by (a cached stage of a warm data
-    set that was never measured warm costs nothing: it loads a file)."""
+    set that was never measured warm costs nothing: it loads a file). `kind`: whose
+    overhead (:meth:`CostBook.overhead`)."""
     book = book or CostBook.load()
     body = tuple(body)
     rows = []
@@ -199,7 +205,7 @@ def estimate_seconds(
         rows.append((phase_of(s.dataset, stage, body), sec, tasks, longest))
     n_sets = len({s.dataset for s in planned})
     cold = any(s.cold for s in planned)
-    return wall_seconds(rows, jobs, book.overhead(quick, n_sets, cold))
+    return wall_seconds(rows, jobs, book.overhead(quick, n_sets, cold, kind))
 
 
 def record(
@@ -213,6 +219,7 @@ def record(
     body: Iterable[str] = (),
     lead_set: str = "horizon",
     path: Path | None = None,
+    kind: str = "*",
 ) -> Path | None:
     """Add a finished run's stage costs to this machine's book (the cache's
     ``costs.csv``; the run's own rows replace older ones of the same key).
@@ -220,8 +227,10 @@ def record(
     `timings` are the run's rows (dataset, stage, seconds, seed); `cold` says per data
     set whether its networks and selection were made; `frames` gives per (data set,
     ``"train"`` or ``"test"``) the frames per seed. The overhead is the wall time the
-    phases do not explain. Returns the book's path, or None when the cache is not
-    writable (the estimate then keeps the older book)."""
+    phases do not explain; it is kept per `kind` (``"*"`` an evaluation's, ``"fit"`` one
+    of ``nnrls train --data``, so that a fit leaves an evaluation's estimate as it was).
+    Returns the book's path, or None when the cache is not writable (the estimate then
+    keeps the older book)."""
     body = tuple(body)
     per: dict[tuple[str, str, str], list[float]] = defaultdict(list)
     seeds: dict[tuple[str, str, str], set[object]] = defaultdict(set)
@@ -247,8 +256,9 @@ def record(
     over = max(0.0, wall - wall_seconds(phases, jobs, 0.0))
     n_sets = max(1, len({str(t["dataset"]) for t in timings}))  # what the overhead covers
     run_cold = any(cold.values()) if cold else True  # a cold run's, or a warm run's
-    rows[(quick, "*", "*", "overhead", run_cold)] = (over, n_sets, over, 0)
-    rows[(quick, "*", "*", "last run", True)] = (float(run_cold), 1, 0.0, 0)
+    rows[(quick, kind, "*", "overhead", run_cold)] = (over, n_sets, over, 0)  # an
+    if kind == "*":  # evaluation's ("*") or a fit's ("fit": an evaluation's is kept)
+        rows[(quick, "*", "*", "last run", True)] = (float(run_cold), 1, 0.0, 0)
     target = path or cache_dir() / "costs.csv"
     try:
         _write(target, rows)

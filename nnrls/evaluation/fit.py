@@ -112,7 +112,7 @@ def fit_method(
         stages += ["networks (selection)", "selection", "selection (online)"]
     planned = [PlannedStage(label, st, cold, train.n_frames) for st in stages]
     book = CostBook.load()
-    guess = estimate_seconds(planned, quick=quick, jobs=jobs, book=book)
+    guess = estimate_seconds(planned, quick=quick, jobs=jobs, book=book, kind="fit")
     if log:
         where = "measured on this machine" if book.source != "reference" else "shipped with nnrls"
         said = format_minutes(guess) if math.isfinite(guess) else "unknown"
@@ -165,7 +165,7 @@ def fit_method(
     timing.append({"dataset": label, "stage": f"build {method}",
                    "seconds": time.perf_counter() - t_build})  # fmt: skip
     wall = time.perf_counter() - t0
-    record(timing, quick=quick, jobs=jobs, wall=wall, cold={label: cold},
+    record(timing, quick=quick, jobs=jobs, wall=wall, cold={label: cold}, kind="fit",
            frames={(label, "train"): train.n_frames, (label, "test"): train.n_frames})  # fmt: skip
     if log:
         log(f"fitted in {wall:.0f} s (estimated: {said})")

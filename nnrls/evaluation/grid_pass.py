@@ -20,7 +20,7 @@ The tests hold :func:`grid_msee` to the loop of predictors, setting by setting.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,16 +29,20 @@ from ..data import TrajectorySet
 from ..data.windows import input_vector
 from ..features import MLPFeatureMap
 from ..filters import rls_paa_step as step
+from ..predictors.labels import resolve_label
+
+if TYPE_CHECKING:
+    from .selection import Adaptation
 
 __all__ = ["grid_msee"]
 
 
 def grid_msee(
     net: MLPFeatureMap,
-    settings: Sequence[Any],
+    settings: Sequence[Adaptation],
     unit: float,
     trials: TrajectorySet,
-    fallback: Callable[[Any], float],
+    fallback: Callable[[Adaptation], float],
 ) -> list[float]:
     r"""The held-out MSEE (cm², the complete rows of every trial) of each adaptation
     setting (an :class:`~nnrls.evaluation.selection.Adaptation`: gain, lam1, reset) of
@@ -46,13 +50,21 @@ def grid_msee(
     :func:`~nnrls.evaluation.selection.selected_network_predictor` would with the
     MSEE off: the initial gain :math:`F_0 = g\,u\,I` (`unit` u; :math:`10^{-9}` for
     g = 0), stabilised forgetting. `fallback(setting)` scores a setting the loop's way
-    (used for a setting whose filter fails its health check)."""
+    (used for a setting whose filter fails its health check). Settings and labels the
+    predictor would refuse are refused (ValueError)."""
+    for a in settings:
+        if a.reset not in ("trial", "keep"):
+            raise ValueError(f"reset must be 'trial' or 'keep', got {a.reset!r}")
+        if not (0.0 < a.lam1 <= 1.0 and 0.0 <= a.gain < np.inf):
+            raise ValueError(f"lam1 must be in (0, 1] and gain >= 0 and finite, got {a}")
     J, n = len(settings), net.n_features
     leads = np.asarray(net.leads, dtype=np.int64)
     N, M = net.n_past, int(leads.max())
     F0 = np.array([(a.gain if a.gain > 0 else 1e-9) * unit for a in settings])
     R0 = np.eye(n)[None] / F0[:, None, None]  # the information form carries R = F^-1
-    lam1 = np.array([float(a.lam1) for a in settings])[:, None, None]  # one per filter
+    # one forgetting factor per filter: the numpy step's arithmetic broadcasts a (J, 1, 1)
+    # lam1 where its constants hold a float (the compiled kernel takes a float only)
+    lam1 = np.array([float(a.lam1) for a in settings])[:, None, None]
     c = step.KronConstants(lam1, 1.0, True, False, R0, (1.0 - lam1) * R0)  # type: ignore[arg-type]
     trial_reset = np.array([a.reset == "trial" for a in settings])
     theta0 = net.initial_theta()
@@ -63,10 +75,11 @@ def grid_msee(
     state, failed = fresh, np.zeros(J, dtype=bool)
     sq = np.zeros(J)
     count = 0
-    noise = np.zeros((J, m, m))
+    noise = np.zeros((J, m, m))  # W and R: with the MSEE off no step reads them
     for tr in trials:
-        if trial_reset.any():
-            state = step._keep_inactive(state, fresh, trial_reset)
+        label = resolve_label(None, tr.label)  # refused as the predictor refuses it
+        if trial_reset.any():  # the filters that reset at a trial start again (the step's
+            state = step._keep_inactive(state, fresh, trial_reset)  # own masking helper)
         P = np.asarray(tr.positions, dtype=float)
         T = P.shape[0]
         if T < N + M:
@@ -75,7 +88,7 @@ def grid_msee(
         starts = np.arange(N - 1, T)  # windows ending at k
         cols = starts[:, None] + np.arange(-N + 1, 1)[None, :]
         win_ok = seen[cols].all(axis=1)
-        S = input_vector(np.nan_to_num(P[cols]).reshape(len(starts), 3 * N), tr.label)
+        S = input_vector(np.nan_to_num(P[cols]).reshape(len(starts), 3 * N), label)
         phi, off = net.phi(S), net.offset(S)
         for i, k in enumerate(starts):
             j = k - M  # the window whose last target arrives now
@@ -95,9 +108,11 @@ def grid_msee(
                 err = P[k + leads].ravel() - mean
                 sq += np.einsum("jm,jm->j", err, err)
                 count += m
-    with np.errstate(invalid="ignore"):
-        values: FloatArray = 1e4 * sq / count if count else np.full(J, np.nan)
-    out_list = [float(v) for v in values]
-    for bad_one in np.flatnonzero(failed | ~np.isfinite(values)).tolist():
-        out_list[bad_one] = fallback(settings[bad_one])
-    return out_list
+    if not count:  # no complete row: no score, as the loop gives (nothing to fall back on)
+        return [float("nan")] * J
+    with np.errstate(invalid="ignore", over="ignore"):
+        values: FloatArray = 1e4 * sq / count
+    scores = [float(v) for v in values]
+    for i in np.flatnonzero(failed | ~np.isfinite(values)).tolist():
+        scores[i] = fallback(settings[i])
+    return scores

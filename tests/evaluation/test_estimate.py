@@ -121,3 +121,21 @@ def test_a_warm_run_is_estimated_with_a_warm_runs_overhead(
     assert estimate_seconds(warm, quick=False, jobs=2) == pytest.approx(6.0)
     cold = [PlannedStage("ti", "selection", True, 1000), PlannedStage("ti", "mix-cv", True, 250)]
     assert estimate_seconds(cold, quick=False, jobs=2) == pytest.approx(40.0)
+
+
+def test_a_fit_keeps_its_own_overhead(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``nnrls train --data`` records its overhead apart: an evaluation's estimate is the
+    same after a fit, and a fit is estimated with a fit's overhead (an evaluation's
+    until one was measured)."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
+    frames = {("ti", "train"): 1000, ("ti", "test"): 250}
+    ev = [{"seed": 0, "dataset": "ti", "stage": "selection", "seconds": 12.0}]
+    record(ev, quick=False, jobs=2, wall=40.0, cold={"ti": True}, frames=frames)
+    plan = [PlannedStage("ti", "selection", True, 1000)]
+    before = estimate_seconds(plan, quick=False, jobs=2)
+    assert estimate_seconds(plan, quick=False, jobs=2, kind="fit") == pytest.approx(before)
+    fit = [{"seed": 0, "dataset": "mine", "stage": "selection", "seconds": 10.0}]
+    fr = {("mine", "train"): 800, ("mine", "test"): 800}
+    record(fit, quick=False, jobs=2, wall=11.0, cold={"mine": True}, frames=fr, kind="fit")
+    assert estimate_seconds(plan, quick=False, jobs=2) == pytest.approx(before)  # 12 + 28
+    assert estimate_seconds(plan, quick=False, jobs=2, kind="fit") == pytest.approx(13.0)

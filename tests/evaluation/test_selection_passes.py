@@ -38,7 +38,7 @@ def _net(leads: tuple[int, ...], targets: str, seed: int) -> MLPFeatureMap:
 def _trials(seed: int, missing: bool) -> TrajectorySet:
     g = np.random.default_rng(seed)
     out = []
-    for i, T in enumerate((60, 9, 45, 80)):  # one trial shorter than a window and its leads
+    for i, T in enumerate((60, 4, 45, 9, 80)):  # 4: shorter than a window and its leads
         t = np.arange(T)[:, None] * 0.05
         P = np.hstack([np.sin(t + i), np.cos(1.3 * t), 0.1 * t]) + g.normal(0, 0.01, (T, 3))
         if missing and T > 20:
@@ -73,7 +73,10 @@ def test_the_bank_pass_equals_the_loop(
     assert len(set(np.round(want, 12))) > 5  # the settings do differ
 
 
-def test_a_filter_that_fails_its_check_is_scored_the_loops_way() -> None:
+def test_a_filter_that_fails_its_check_is_handed_to_the_fallback() -> None:
+    """The wiring of a health failure: the setting goes to `fallback` (the loop's way,
+    whose divergence policy then applies; in the selection a unit this large is refused
+    by the predictor itself)."""
     net = _net((1, 2), "absolute", seed=3)
     held = _trials(2, False)
     grid = [Adaptation(0.1, 0.99, "keep"), Adaptation(1.0, 0.99, "trial")]
@@ -88,13 +91,38 @@ def test_a_filter_that_fails_its_check_is_scored_the_loops_way() -> None:
     assert got == [-1.0, -1.0] and calls == grid
 
 
+@pytest.mark.parametrize(
+    ("setting", "label", "match"),
+    [
+        (Adaptation(0.1, 0.99, "label"), 1, "reset must be 'trial' or 'keep'"),
+        (Adaptation(0.1, 1.5, "keep"), 1, r"lam1 must be in \(0, 1\]"),
+        (Adaptation(-1.0, 0.99, "keep"), 1, "gain >= 0"),
+        (Adaptation(0.1, 0.99, "keep"), 2 * 10**6, "label must be an integer within"),
+    ],
+)
+def test_what_the_predictor_refuses_the_bank_refuses(
+    setting: Adaptation, label: int, match: str
+) -> None:
+    net = _net((1, 2), "absolute", seed=3)
+    held = TrajectorySet([Trajectory(_trials(2, False)[0].positions, label, "t")], "x")
+    with pytest.raises(ValueError, match=match):
+        grid_msee(net, [setting], 1.0, held, lambda a: 0.0)
+
+
+def test_a_fold_without_a_complete_row_scores_nan_without_the_loop() -> None:
+    net = _net((1, 2, 3), "absolute", seed=3)
+    short = TrajectorySet([Trajectory(np.zeros((5, 3)), 1, "t")], "x")
+    got = grid_msee(net, GRID, 1.0, short, lambda a: pytest.fail("no fallback expected"))
+    assert len(got) == len(GRID) and all(np.isnan(got))
+
+
 @pytest.mark.parametrize("setting", [("boa", "keep"), ("ml-poly", "label")])
 def test_an_aggregation_of_replayed_experts_equals_the_live_one(setting: tuple[str, str]) -> None:
     """The aggregation settings share their experts' recorded runs: replayed, the
     aggregation's forecasts and weights are those of the live experts, bitwise."""
     import copy
 
-    from nnrls.evaluation.agg_selection import Replay, record
+    from nnrls.evaluation.agg_selection import Replay, record_expert
     from nnrls.predictors import (
         AggregatePredictor,
         ConstantVelocityPredictor,
@@ -111,7 +139,7 @@ def test_an_aggregation_of_replayed_experts_equals_the_live_one(setting: tuple[s
     ]
     method, reset = setting
     live = AggregatePredictor(parts, method=method, reset=reset)  # type: ignore[arg-type]
-    tracks = [record(copy.deepcopy(p), held) for p in parts]
+    tracks = [record_expert(copy.deepcopy(p), held) for p in parts]
     replays = [Replay(p, t) for p, t in zip(parts, tracks, strict=True)]
     replay = AggregatePredictor(replays, method=method, reset=reset)  # type: ignore[arg-type]
     for tr in held:
@@ -120,5 +148,16 @@ def test_an_aggregation_of_replayed_experts_equals_the_live_one(setting: tuple[s
         np.testing.assert_array_equal(a.covs, b.covs)
         np.testing.assert_array_equal(live.weights, replay.weights)
     np.testing.assert_array_equal(live.regret().regret, replay.regret().regret)
-    with pytest.raises(ValueError, match="only 4 trials were recorded"):
+    with pytest.raises(ValueError, match="only 5 trials were recorded"):
         replay.run_trial(held[0].positions, held[0].label)
+    # a replay refuses what it did not record: another protocol, label or length
+    again = AggregatePredictor([Replay(p, t) for p, t in zip(parts, tracks, strict=True)])
+    with pytest.raises(ValueError, match="causal protocol only"):
+        again.run_trial(held[0].positions, held[0].label, protocol="apriori")
+    with pytest.raises(ValueError, match="recorded with label 1, not 2"):
+        again.run_trial(held[0].positions, 2)
+    with pytest.raises(ValueError, match="was recorded with 60 frames"):
+        again.run_trial(np.vstack([held[0].positions, held[0].positions[:3]]), 1)
+    again.run_trial(held[0].positions[:30], 1)
+    with pytest.raises(ValueError, match="trial 0 was recorded with 60 frames, 30 were"):
+        again.run_trial(held[1].positions, held[1].label)
