@@ -26,7 +26,7 @@ from ..features import MLPFeatureMap
 from ..predictors import AggregatePredictor, KalmanPredictor, Predictor, SemiAdaptivePredictor
 from ..predictors.guard import guarded
 
-__all__ = ["AGGREGATIONS", "AGG_FRAMES", "WARM_FRAMES", "Replay", "baseline_experts",
+__all__ = ["AGGREGATIONS", "AGG_FRAMES", "WARM_FRAMES", "baseline_experts",
            "build_aggregate", "record_expert", "spread_trials"]  # fmt: skip
 
 #: The aggregation settings of ``mix-cv`` the folds choose from: (rule, reset).
@@ -157,7 +157,7 @@ def record_expert(expert: Predictor, trials: TrajectorySet) -> tuple[_Track, ...
     return tuple(out)
 
 
-class Replay(Predictor):
+class _Replay(Predictor):
     """The forecasts of an expert recorded by :func:`record_expert`, replayed trial by
     trial (the same trials, in order, under the causal protocol; anything else is
     refused): the aggregation settings scored on a fold share their experts' runs (the
@@ -208,7 +208,7 @@ def _replays(
     parts: list[Predictor], tracks: Sequence[Sequence[tuple[_Track, ...]]], which: int
 ) -> Callable[[], list[Predictor]]:
     """A function making the experts of `parts` as replays of their `which` recorded run."""
-    return lambda: [Replay(p, t[which]) for p, t in zip(parts, tracks, strict=True)]
+    return lambda: [_Replay(p, t[which]) for p, t in zip(parts, tracks, strict=True)]
 
 
 def _select_aggregation(

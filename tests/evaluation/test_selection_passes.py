@@ -122,7 +122,7 @@ def test_an_aggregation_of_replayed_experts_equals_the_live_one(setting: tuple[s
     aggregation's forecasts and weights are those of the live experts, bitwise."""
     import copy
 
-    from nnrls.evaluation.agg_selection import Replay, record_expert
+    from nnrls.evaluation.agg_selection import _Replay, record_expert
     from nnrls.predictors import (
         AggregatePredictor,
         ConstantVelocityPredictor,
@@ -140,7 +140,7 @@ def test_an_aggregation_of_replayed_experts_equals_the_live_one(setting: tuple[s
     method, reset = setting
     live = AggregatePredictor(parts, method=method, reset=reset)  # type: ignore[arg-type]
     tracks = [record_expert(copy.deepcopy(p), held) for p in parts]
-    replays = [Replay(p, t) for p, t in zip(parts, tracks, strict=True)]
+    replays = [_Replay(p, t) for p, t in zip(parts, tracks, strict=True)]
     replay = AggregatePredictor(replays, method=method, reset=reset)  # type: ignore[arg-type]
     for tr in held:
         a, b = live.run_trial(tr.positions, tr.label), replay.run_trial(tr.positions, tr.label)
@@ -151,7 +151,7 @@ def test_an_aggregation_of_replayed_experts_equals_the_live_one(setting: tuple[s
     with pytest.raises(ValueError, match="only 5 trials were recorded"):
         replay.run_trial(held[0].positions, held[0].label)
     # a replay refuses what it did not record: another protocol, label or length
-    again = AggregatePredictor([Replay(p, t) for p, t in zip(parts, tracks, strict=True)])
+    again = AggregatePredictor([_Replay(p, t) for p, t in zip(parts, tracks, strict=True)])
     with pytest.raises(ValueError, match="causal protocol only"):
         again.run_trial(held[0].positions, held[0].label, protocol="apriori")
     with pytest.raises(ValueError, match="recorded with label 1, not 2"):
