@@ -87,25 +87,21 @@ def grid_msee(
         seen = np.isfinite(P).all(axis=1)
         starts = np.arange(N - 1, T)  # windows ending at k
         cols = starts[:, None] + np.arange(-N + 1, 1)[None, :]
-        win_ok = seen[cols].all(axis=1)
+        # a complete pair: the window ending at k and its targets k + h observed
+        ahead = np.minimum(starts[:, None] + leads[None, :], T - 1)
+        ok = seen[cols].all(axis=1) & seen[ahead].all(axis=1) & (starts + M < T)
         S = input_vector(np.nan_to_num(P[cols]).reshape(len(starts), 3 * N), label)
         phi, off = net.phi(S), net.offset(S)
         for i, k in enumerate(starts):
-            j = k - M  # the window whose last target arrives now
-            if j >= N - 1:
-                w = j - (N - 1)
-                if win_ok[w] and seen[j + leads].all():
-                    z = P[j + leads].ravel() - off[w]
-                    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                        new, out = step.update(state, c, np.broadcast_to(z, (J, m)),
-                                               np.broadcast_to(phi[w], (J, n)), noise, noise,
-                                               forget=True)  # fmt: skip
-                        bad, _ = step.health(new, out, np.broadcast_to(phi[w], (J, n)))
-                    failed |= bad
-                    state = new
-            if k + M < T and win_ok[i] and seen[k + leads].all():
-                mean = np.matvec(state.theta, phi[i]) + off[i]
-                err = P[k + leads].ravel() - mean
+            w = i - M  # the window whose last target arrives now (it ends at k - M)
+            if w >= 0 and ok[w]:
+                z = np.broadcast_to(P[k - M + leads].ravel() - off[w], (J, m))
+                x = np.broadcast_to(phi[w], (J, n))
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                    state, out = step.update(state, c, z, x, noise, noise, forget=True)
+                    failed |= step.health(state, out, x)[0]
+            if ok[i]:
+                err = P[k + leads].ravel() - (np.matvec(state.theta, phi[i]) + off[i])
                 sq += np.einsum("jm,jm->j", err, err)
                 count += m
     if not count:  # no complete row: no score, as the loop gives (nothing to fall back on)
