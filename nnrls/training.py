@@ -129,6 +129,24 @@ def build_torch_model(n_inputs: int, n_outputs: int, config: TrainConfig) -> Any
     return nn.Sequential(*layers).to(torch.float64)
 
 
+def _functional(model: Any, activation: str) -> Any:
+    """The forward pass of `model` as calls of torch's functions on its parameters: the
+    same kernels as ``model(x)`` (so the same numbers, bitwise, and the same gradients)
+    without the modules' call overhead, which is most of a training step this small."""
+    import torch
+    from torch.nn.functional import linear
+
+    act = {"relu": torch.relu, "sigmoid": torch.sigmoid, "tanh": torch.tanh}[activation]
+    layers = [(m.weight, m.bias) for m in model if hasattr(m, "weight")]
+
+    def forward(x: Any) -> Any:
+        for w, b in layers[:-1]:
+            x = act(linear(x, w, b))
+        return linear(x, *layers[-1])
+
+    return forward
+
+
 def _export(
     model: Any, config: TrainConfig, norm: dict[str, FloatArray | None], meta: dict[str, Any]
 ) -> MLPFeatureMap:
@@ -253,8 +271,12 @@ def _train(
     Sv = torch.from_numpy(Sn[val_idx])
     Yv = torch.from_numpy(Yn[val_idx])
     model = build_torch_model(S.shape[1], X.shape[1], config)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    # foreach: Adam's update of all parameters in a few batched ops (the same numbers as
+    # the default loop over parameters, bitwise; fewer calls)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
+                           foreach=True)  # fmt: skip
     loss_fn = torch.nn.MSELoss()
+    forward = _functional(model, config.activation)
     gen = torch.Generator().manual_seed(config.seed)
     losses: list[float] = []
     vals: list[float] = []
@@ -274,7 +296,7 @@ def _train(
         for start in range(0, St.shape[0], config.batch_size):
             idx = perm[start : start + config.batch_size]
             opt.zero_grad()
-            loss = loss_fn(model(St[idx]), Yt[idx])
+            loss: Any = torch.nn.functional.mse_loss(forward(St[idx]), Yt[idx])
             loss.backward()
             opt.step()
             total += float(loss.detach()) * idx.shape[0]

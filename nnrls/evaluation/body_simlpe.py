@@ -173,7 +173,7 @@ def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, leads: 
             "config": asdict(SIMLPE_QUICK if quick else SIMLPE_CONFIG),
             "history": scoring_history(train.name), "v": __version__,
             "code": code_hash(*TRAINING_CODE, *SIMLPE_CODE, _CODE_FILE, "evaluation/body.py",
-                              "predictors/body_conformal.py",
+                              "predictors/body.py", "predictors/body_conformal.py",
                               "predictors/conformal.py", "predictors/conformal_kernel.py",
                               "evaluation/body_selection.py")}  # fmt: skip
     key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]

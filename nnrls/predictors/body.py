@@ -202,8 +202,13 @@ class BodyPredictor(ABC):
     def run_trial(self, positions: Any, label: int = 0) -> BodyForecast:
         """Every frame of a trial in order (causal protocol); positions (T, J, 3).
 
-        A call that raises (a bad argument, a filter that diverges) leaves the predictor
-        exactly as it was."""
+        A forecast is made at every frame k with N past frames and a frame at the farthest
+        lead time (k < T - h_L); every frame is observed, the last h_L too, so that the
+        forecasts of the last rows are scored and adapted on (what the predictor learns
+        from them carries over to the next trial where its state is kept), as
+        :meth:`Predictor.run_trial <nnrls.predictors.Predictor.run_trial>` does. A call
+        that raises (a bad argument, a filter that diverges) leaves the predictor exactly
+        as it was."""
         reject_non_real("positions", positions)
         try:
             P = np.asarray(positions, dtype=float)
@@ -234,12 +239,12 @@ class BodyPredictor(ABC):
         filled = P.copy()  # missing frames replaced by stand-ins, causally
         last = np.full(J, -(10**9))  # the newest observed frame of each joint
         widen = leads[None, :].astype(float)
-        for k in range(T - M):
+        for k in range(T):
             t0 = time.perf_counter()
             _stand_in(filled, seen, k)
             last[seen[k]] = k
             self._observe(k, filled, seen)
-            if k < first:
+            if k < first or k >= T - M:  # no forecast: too early, or no target to score
                 continue
             i = k - first
             means[i], covs[i] = self._forecast(k, filled)
@@ -392,7 +397,7 @@ class BodyRLSPredictor(BodyPredictor):
         bank = self.bank
         if bank is None:  # pragma: no cover - set by _start
             raise ValueError("call run_trial")
-        if k >= N - 1:
+        if N - 1 <= k < P.shape[0] - M:  # a frame with a forecast (and so an adaptation)
             s = self._window(k, P)  # P holds stand-ins for missing frames
             ok = np.isfinite(s).all(axis=1)
             s[~ok] = 0.0  # a joint not yet seen: no forecast (NaN below)

@@ -219,13 +219,17 @@ def replay_coverage(
             issued = np.empty((K, J, L))
             off = np.where(np.arange(K) < early, J * L, 0)  # the phase of each forecast
             lead = np.asarray(leads)
-            for i in range(K):  # the forecasts whose targets arrive with forecast i
-                li = np.flatnonzero(i - lead >= 0)
+            # at row i, the forecasts whose targets arrive with its frame are scored, then
+            # it is issued; the last h_L frames of the trial, which have no row, score the
+            # last rows' forecasts (the wrapper observes every frame)
+            for i in range(K + int(lead.max())):
+                li = np.flatnonzero((i - lead >= 0) & (i - lead < K))
                 g, j = np.nonzero(valid[i - lead[li]])  # (lead, joint) pairs of valid rows
                 if g.size:
                     sg, lg = i - lead[li[g]], li[g]
                     cal._update(off[sg] + j * L + lg, d2[sg, j, lg], issued[sg, j, lg])
-                issued[i] = cal.scales[off[i] : off[i] + J * L].reshape(J, L)
+                if i < K:
+                    issued[i] = cal.scales[off[i] : off[i] + J * L].reshape(J, L)
             inside = (d2 <= issued * chi2) & valid[:, :, None]
             first = np.arange(K) < phases
             for p, part in enumerate((first, ~first)):

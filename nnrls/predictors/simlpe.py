@@ -461,7 +461,7 @@ class SiMLPeRLSPredictor(_SiMLPeBase):
         bank = self.bank
         if bank is None:  # pragma: no cover - set by _start
             raise ValueError("call run_trial")
-        if k >= N - 1:
+        if N - 1 <= k < P.shape[0] - H:  # a frame with a forecast (and so an adaptation)
             self._pending[k] = self._features(k, P)
         j = k - H
         if j in self._pending:

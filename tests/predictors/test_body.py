@@ -78,6 +78,25 @@ def test_body_rls_equals_separate_semi_adaptive_predictors(rng: np.random.Genera
             np.testing.assert_allclose(body.covs[:, j, h], blk, rtol=1e-10, atol=1e-16)
 
 
+def test_body_rls_kept_across_trials_learns_from_their_last_frames_as_one_joint_does(
+    rng: np.random.Generator,
+) -> None:
+    """Every frame is observed, the last M too (whose targets close the last rows'
+    adaptations): with the state kept, the second trial equals the one-joint predictors'."""
+    net = _net(rng)
+    A, B = _walk(rng, T=50), _walk(rng, T=40)
+    W = np.eye(9) * 1e-4
+    body = BodyRLSPredictor(net, F0=0.5, var_w=W, lam1=0.99, reset="keep")
+    body.run_trial(A, label=1)
+    second = body.run_trial(B, label=1)
+    for j in range(A.shape[1]):
+        one = SemiAdaptivePredictor(net, F0=0.5, var_w=W, lam1=0.99, reset="keep")
+        one.run_trial(A[:, j], label=1)
+        ref = one.run_trial(B[:, j], label=1)
+        sel = np.isin(ref.times, second.times)
+        np.testing.assert_allclose(second.means[:, j], ref.means[sel], rtol=0, atol=1e-12)
+
+
 def test_body_rls_scales_the_covariance_per_horizon(rng: np.random.Generator) -> None:
     net = _net(rng)
     P = _walk(rng)

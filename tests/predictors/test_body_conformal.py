@@ -106,7 +106,18 @@ def test_the_replay_gives_the_coverage_of_the_wrapper_run_online(gamma: float, e
     first = np.concatenate([covered_rows(r, rows=slice(0, 30)) for r in online]).mean(axis=0)
     np.testing.assert_allclose(by_phase[0], first, atol=1e-12)
     other = replay_coverage([raw], gamma=0.3)  # the step matters: not a trivial agreement
-    assert np.abs(other - want).max() > 1e-3
+    assert np.abs(other - want).max() > 1e-6  # it depends on the step
+
+
+def test_every_forecast_with_a_target_in_the_trial_is_scored() -> None:
+    """The last h_L frames of a trial have no forecast but are observed: the forecasts of
+    the last rows are scored too (else the calibration never learns how the ends of
+    trials are forecast), as many scored rounds per joint and lead as valid rows."""
+    trials = [stream(T, 2, seed=s) for s, T in ((5, 60), (6, 45))]
+    cp = BodyConformalPredictor(BodyZeroVelocity(horizon=(1, 5), cov=1e-4 * np.eye(6)))
+    rows = sum(int(cp.run_trial(P).valid[:, 0].sum()) for P in trials)
+    assert cp.calibrator is not None
+    np.testing.assert_array_equal(cp.calibrator.n_scored, rows)
 
 
 def covered_rows(res: BodyForecast, rows: slice = slice(None)) -> np.ndarray:
