@@ -27,10 +27,11 @@ horizon and over all horizons, for every joint group of
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -64,8 +65,9 @@ from .body_selection import (
 from .methods import BACKEND
 from .selection import GRID, QUICK_GRID, Adaptation, candidate_config
 
-__all__ = ["BODY_DATASETS", "BODY_METHODS", "body_fold", "body_network", "build_body_method",
-           "load_body", "score_body", "select_body"]  # fmt: skip
+__all__ = ["BODY_DATASETS", "BODY_METHODS", "body_cold", "body_fold", "body_network",
+           "build_body_method", "load_body", "score_body", "select_body",
+           "stage_kind"]  # fmt: skip
 
 #: Whole-body data sets of ``nnrls evaluate``.
 BODY_DATASETS = ("cmu-body", "bandai-body")
@@ -325,6 +327,43 @@ class BodyRun:
     forecasts: dict[str, list[BodyForecast]]
     test: BodySet | None
     timings: list[dict[str, Any]]
+    #: whether the run made (rather than read from the cache) the selection of the body
+    #: network (``"body"``) and siMLPe's (``"simlpe"``), for the cost book
+    cold: dict[str, bool] = field(default_factory=dict)
+
+
+@functools.lru_cache(maxsize=8)
+def _loaded(seed: int, quick: bool, dataset: str) -> tuple[BodySet, BodySet]:
+    """:func:`load_body`, once per process (the time estimate and the run read the same)."""
+    return load_body(seed, quick, dataset)
+
+
+def stage_kind(stage: str) -> str:
+    """Which cached work a whole-body stage belongs to: ``"simlpe"`` or ``"body"``."""
+    return "simlpe" if stage.removeprefix("planning ").startswith("simlpe") else "body"
+
+
+def body_cold(
+    dataset: str, seeds: tuple[int, ...], methods: list[str], *, quick: bool, n_folds: int,
+    dims: tuple[int, Any], lead_ms_asked: Any = None,
+) -> dict[str, bool]:  # fmt: skip
+    """Whether :func:`run_body` with these arguments would make (``True``) or read from
+    the cache the selection of the body network (``"body"``, with its fold networks) and
+    of siMLPe (``"simlpe"``): what the time estimate needs to know before the run."""
+    from .body_simlpe import SIMLPE_METHODS
+    from .body_simlpe import selection_path as simlpe_path
+
+    if lead_ms_asked is not None:
+        dims = (dims[0], leads_from_ms(lead_ms_asked, BODY_RATES[dataset]))
+    out = {"body": False, "simlpe": False}
+    for s in seeds:
+        train = _loaded(s, quick, dataset)[0]
+        out["body"] |= not selection_path(train, n_folds, quick, s, dims).is_file()
+        if "simlpe-rls" in methods:
+            out["simlpe"] |= not simlpe_path(train, n_folds, quick, s, dims[1]).is_file()
+        elif any(m in SIMLPE_METHODS for m in methods):
+            out["simlpe"] |= out["body"]  # its network only: as cold as the rest
+    return out
 
 
 def run_body(
@@ -354,7 +393,7 @@ def run_body(
         for v in lead_ms_asked:
             asked.setdefault(leads_from_ms([v], rate)[0], float(v))
     ms = dict(zip(lead_frames(dims[1]), lead_ms(lead_frames(dims[1]), rate), strict=True))
-    sets = {s: load_body(s, quick, dataset) for s in seeds}
+    sets = {s: _loaded(s, quick, dataset) for s in seeds}
     net_tasks: list[tuple[Any, ...]] = []
     paths: dict[int, Path] = {}
     cached: dict[int, BodySelection | None] = {}
@@ -411,4 +450,5 @@ def run_body(
         if s == seeds[0]:
             forecasts[m] = res
     sel_rows = [{"seed": s, **r} for s in seeds for r in sels[s].rows]
-    return BodyRun(rows, sel_rows, forecasts, sets[seeds[0]][1], timings)
+    cold = {"body": bool(todo), "simlpe": sim.cold if sim.adapt else bool(todo)}
+    return BodyRun(rows, sel_rows, forecasts, sets[seeds[0]][1], timings, cold)

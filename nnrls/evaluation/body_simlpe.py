@@ -246,6 +246,11 @@ class SimlpeStage:
                 self._folds[s][int(tag[4:])] = w
 
     @property
+    def cold(self) -> bool:
+        """Whether ``simlpe-rls``'s selection is made in this run (not in the cache)."""
+        return self.adapt and any(c is None for c in self._cached.values())
+
+    @property
     def _todo(self) -> list[int]:
         return [s for s in self.result if self.adapt and self._cached[s] is None]
 

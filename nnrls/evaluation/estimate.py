@@ -31,7 +31,7 @@ import math
 import os
 import statistics
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -214,7 +214,7 @@ def record(
     quick: bool,
     jobs: int,
     wall: float,
-    cold: dict[str, bool],
+    cold: Mapping[Any, bool],
     frames: dict[tuple[str, str], int],
     body: Iterable[str] = (),
     lead_set: str = "horizon",
@@ -225,7 +225,9 @@ def record(
     ``costs.csv``; the run's own rows replace older ones of the same key).
 
     `timings` are the run's rows (dataset, stage, seconds, seed); `cold` says per data
-    set whether its networks and selection were made; `frames` gives per (data set,
+    set whether its networks and selection were made (keys: the data set, or more
+    particular ones that win: ``(lead_set, data set)`` and ``(lead_set, data set, kind)``
+    with the kind of :func:`~nnrls.evaluation.body.stage_kind`); `frames` gives per (data set,
     ``"train"`` or ``"test"``) the frames per seed. The overhead is the wall time the
     phases do not explain; it is kept per `kind` (``"*"`` an evaluation's, ``"fit"`` one
     of ``nnrls train --data``, so that a fit leaves an evaluation's estimate as it was).
@@ -247,7 +249,8 @@ def record(
         n_seeds = max(1, len(seeds[(ls, dataset, stage)]))
         basis = "train" if stage in CACHED_STAGES or stage.startswith("fit ") else "test"
         f = frames.get((dataset, basis), 0)
-        c = cold.get(dataset, True)
+        kind_of = "simlpe" if stage.startswith("simlpe") else "body"  # as body.stage_kind
+        c = cold.get((ls, dataset, kind_of), cold.get((ls, dataset), cold.get(dataset, True)))
         rows[(quick, ls, dataset, stage, c)] = (
             sum(secs) / n_seeds, max(1, len(secs) // n_seeds), max(secs), f
         )  # fmt: skip

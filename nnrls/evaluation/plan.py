@@ -4,7 +4,7 @@ data sets' stages from the run's own plan, and those of the sets loaded later in
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from ..data import TrajectorySet
@@ -50,16 +50,22 @@ def planned_stages(
 
 
 def book_stages(
-    names: Sequence[str], seeds: Sequence[int], cold: bool, meths: Sequence[str], lead_set: str
+    names: Sequence[str],
+    seeds: Sequence[int],
+    cold: bool | Callable[[str, str], bool],
+    meths: Sequence[str],
+    lead_set: str,
 ) -> list[PlannedStage]:
     """The stages of built-in sets that are loaded later in the run (the whole body, the
     planning study), as the cost book knows them: each stage measured there that the
-    run will make (its networks and selections, fits, the methods asked for)."""
+    run will make (its networks and selections, fits, the methods asked for). `cold`:
+    whether the run makes the cached work, for every stage, or per (data set, stage)."""
     book = CostBook.load()
     out = []
     for name in names:
         known = sorted({k[3] for k in book.rows if k[1] == lead_set and k[2] == name})
         for st in known:
             if st in CACHED_STAGES or st.startswith("fit ") or st in meths:
-                out += [PlannedStage(name, st, cold, 0, lead_set) for _ in seeds]
+                c = cold(name, st) if callable(cold) else cold
+                out += [PlannedStage(name, st, c, 0, lead_set) for _ in seeds]
     return out

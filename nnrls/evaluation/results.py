@@ -81,6 +81,9 @@ class EvaluationResult:
     body: BodyRun | None = None
     #: the study at the planning lead times (``planning_ms``), or None
     planning: EvaluationResult | None = None
+    #: whether the run made its networks and selections (not from the cache), by data set
+    #: (the cost book's keys: :func:`~nnrls.evaluation.estimate.record`)
+    cold: dict[Any, bool] = field(default_factory=dict)
     #: the aggregation's regret against each expert (:func:`regret_rows`, per data set)
     regret: list[dict[str, Any]] = field(default_factory=list)
     #: (data set, method) -> the aggregation's weights over the last test trial

@@ -40,7 +40,7 @@ from ..data import (
 from ..data.glitches import mark_glitches
 from ..data.windows import lead_frames, leads_from_ms
 from ..predictors import PROTOCOLS
-from .body import BODY_DATASETS, BODY_METHODS, run_body
+from .body import BODY_DATASETS, BODY_METHODS, body_cold, run_body, stage_kind
 from .body_simlpe import SIMLPE_METHODS
 from .estimate import CostBook, estimate_seconds, format_minutes, record
 from .method_runs import frame_rate, method_task
@@ -321,12 +321,24 @@ def evaluate(
     if top:
         planned = _planned(keys, sets, cold, meths_of, wanted, wants_cv, set_name)
         plan_names = [n for n in PLANNING_DATASETS if n in names + body_names]
-        any_cold = any(cold.values()) if cold else True
-        planned += _book_stages(body_names, seed_list, any_cold, meths + body_extra, "horizon")
+        body_m = [m for m in meths if m in BODY_METHODS] + body_extra
+        flags = {b: body_cold(b, seed_list, body_m, quick=quick, n_folds=n_folds,
+                              dims=(N, int(horizon)), lead_ms_asked=lead_ms)
+                 for b in body_names if body_m}  # fmt: skip
+        planned += _book_stages(body_names, seed_list, lambda n, st: flags[n][stage_kind(st)],
+                                meths + body_extra, set_name)  # fmt: skip
         if planning_ms is not None:
             plan_m = [m for m in meths if m in PLANNING_METHODS or m in BODY_METHODS]
-            planned += _book_stages(plan_names, seed_list, any_cold, plan_m + body_extra,
-                                    "planning")  # fmt: skip
+            pflags = {b: body_cold(b, seed_list, body_m, quick=quick, n_folds=n_folds,
+                                   dims=(N, int(horizon)), lead_ms_asked=planning_ms)
+                      for b in body_names if body_m}  # fmt: skip
+            pcold = _planning_cold(keys, sets, fps, planning_ms, N, epochs, n_folds, quick,
+                                   wants_cv)  # fmt: skip
+            planned += _book_stages(
+                plan_names, seed_list,
+                lambda n, st: pflags[n][stage_kind(st)] if n in pflags else pcold.get(n, True),
+                plan_m + body_extra, "planning",
+            )  # fmt: skip
         book = CostBook.load()
         guess = estimate_seconds(planned, quick=quick, jobs=jobs, body=body_names, book=book)
         where = "shipped with nnrls" if book.source == "reference" else "measured on this machine"
@@ -430,6 +442,7 @@ def evaluate(
     out.per_trial = pd.DataFrame(sums)
     # ---- the whole body (its own stages: networks, selection, methods)
     body_methods = [m for m in meths if m in BODY_METHODS] + body_extra
+    out.cold = dict(cold)
     for bname in body_names if body_methods else []:
         try:
             got = run_body(seed_list, body_methods, quick=quick, n_folds=n_folds,
@@ -440,6 +453,7 @@ def evaluate(
             log(f"skipped {bname}: {exc}")
             continue
         timing += got.timings
+        out.cold.update({(set_name, bname, k): v for k, v in got.cold.items()})
         if out.body is None:
             out.body = got
         else:  # the figures keep the first whole-body set's forecasts
@@ -465,6 +479,8 @@ def evaluate(
             [out.timings, out.planning.timings.assign(stage=lambda d: "planning " + d.stage)],
             ignore_index=True,
         )
+        for k, v in out.planning.cold.items():  # keyed as the planning study's
+            out.cold[k if isinstance(k, tuple) else ("planning", k)] = v
     out.seconds = time.perf_counter() - t0
     if top:
         frames = {}
@@ -472,9 +488,31 @@ def evaluate(
             if s == seed_list[0]:
                 frames[(name, "train")], frames[(name, "test")] = train.n_frames, test.n_frames
         record(out.timings.to_dict("records"), quick=quick, jobs=jobs, wall=out.seconds,
-               cold=cold, frames=frames, body=body_names, lead_set=set_name)  # fmt: skip
+               cold=out.cold, frames=frames, body=body_names, lead_set=set_name)  # fmt: skip
         log(f"took {out.seconds:.0f} s in its stages (estimated: {format_minutes(guess)} for "
             "the whole run)")  # fmt: skip
+    return out
+
+
+def _planning_cold(
+    keys: list[tuple[int, str]], sets: dict[tuple[int, str], tuple[TrajectorySet, Any]],
+    fps: dict[tuple[int, str], float | None], planning_ms: Sequence[float], n_past: int,
+    epochs: int | None, n_folds: int, quick: bool, wants_cv: bool,
+) -> dict[str, bool]:  # fmt: skip
+    """Per one-joint data set of the planning study: whether its networks or selection
+    at the planning lead times are still to make (for the time estimate)."""
+    out: dict[str, bool] = {}
+    for key in keys:
+        s, name = key
+        rate = fps.get(key)
+        if name not in PLANNING_DATASETS or rate is None:
+            continue
+        train = sets[key][0]
+        dims = (n_past, leads_from_ms(planning_ms, rate))
+        made = not _network_cached((name, train, epochs, s, dims))
+        if wants_cv:
+            made |= cached_selection(name, train, n_folds, quick, s, dims)[1] is None
+        out[name] = out.get(name, False) or made
     return out
 
 

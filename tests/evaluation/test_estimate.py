@@ -18,6 +18,8 @@ from nnrls.evaluation.estimate import (
     wall_seconds,
 )
 
+from ..conftest import require_data_dir
+
 
 def test_a_phase_takes_its_task_seconds_over_the_workers_or_its_longest_task() -> None:
     # 10 tasks of 1 s on 2 workers: 5 s; one task of 8 s cannot be split
@@ -139,3 +141,54 @@ def test_a_fit_keeps_its_own_overhead(tmp_path: Path, monkeypatch: pytest.Monkey
     record(fit, quick=False, jobs=2, wall=11.0, cold={"mine": True}, frames=fr, kind="fit")
     assert estimate_seconds(plan, quick=False, jobs=2) == pytest.approx(before)  # 12 + 28
     assert estimate_seconds(plan, quick=False, jobs=2, kind="fit") == pytest.approx(13.0)
+
+
+def test_a_warm_whole_body_run_is_booked_warm(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A whole-body stage is booked as its own work was: the body network's selection
+    read from the cache is a warm row, siMLPe's made in the same run a cold one, and the
+    cold costs measured before stay (a warm run used to overwrite them, as the whole body
+    was always booked cold)."""
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
+    row = {"seed": 0, "dataset": "bandai-body"}
+    cold_run = [{**row, "stage": "networks", "seconds": 130.0},
+                {**row, "stage": "selection", "seconds": 380.0}]  # fmt: skip
+    record(cold_run, quick=False, jobs=2, wall=600.0, frames={}, body=["bandai-body"],
+           cold={("horizon", "bandai-body", "body"): True})  # fmt: skip
+    warm_run = [{**row, "stage": "networks", "seconds": 0.9},
+                {**row, "stage": "simlpe selection", "seconds": 140.0}]  # fmt: skip
+    cold = {("horizon", "bandai-body", "body"): False, ("horizon", "bandai-body", "simlpe"): True}
+    record(warm_run, quick=False, jobs=2, wall=200.0, frames={}, body=["bandai-body"], cold=cold)
+    book = CostBook.load()
+    assert book.rows[(False, "horizon", "bandai-body", "networks", True)][0] == 130.0
+    assert book.rows[(False, "horizon", "bandai-body", "networks", False)][0] == 0.9
+    assert (False, "horizon", "bandai-body", "simlpe selection", True) in book.rows
+    assert (False, "horizon", "bandai-body", "simlpe selection", False) not in book.rows
+    plan = [PlannedStage("bandai-body", "networks", False, 0)]
+    assert estimate_seconds(plan, quick=False, jobs=1, body=["bandai-body"]) < 130.0
+
+
+def test_the_estimate_knows_whether_a_whole_body_selection_is_cached(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """:func:`body_cold` reads the cache as :func:`run_body` will: cold until the body
+    network's (and siMLPe's) selection files of these trials exist."""
+    from nnrls.evaluation.body import body_cold, load_body, selection_path
+    from nnrls.evaluation.body_simlpe import selection_path as simlpe_path
+
+    require_data_dir()
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
+    meths = ["rls-paa-cv", "simlpe-rls"]
+
+    def cold_of(lead_ms: list[float] | None = None) -> dict[str, bool]:
+        return body_cold("cmu-body", (0,), meths, quick=True, n_folds=2, dims=(3, 3),
+                         lead_ms_asked=lead_ms)  # fmt: skip
+
+    assert cold_of() == {"body": True, "simlpe": True}
+    train = load_body(0, True, "cmu-body")[0]
+    for path in (selection_path(train, 2, True, 0, (3, 3)), simlpe_path(train, 2, True, 0, 3)):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("{}")
+    assert cold_of() == {"body": False, "simlpe": False}
+    assert cold_of([100, 250]) == {"body": True, "simlpe": True}  # other lead times
