@@ -135,17 +135,31 @@ def body_network(
     :data:`MAX_WINDOWS`, drawn with `seed`; cached); `dims` is N and M or the lead times."""
     from ..training import train_cached
 
+    S, X, cfg = _network_inputs(trials, seed, epochs, dims)
+    name = trials.name
+    net, _ = train_cached(S, X, cfg, name=f"{name}-{tag}", meta={"dataset": name, "fold": tag},
+                          threads=1)  # fmt: skip
+    return net
+
+
+def _network_inputs(
+    trials: BodySet, seed: int, epochs: int | None, dims: tuple[int, Any]
+) -> tuple[FloatArray, FloatArray, Any]:
+    """The windows (at most :data:`MAX_WINDOWS`) and configuration of :func:`body_network`."""
     N, M = dims
     S, X = body_windows(trials, N, M)
     if len(S) > MAX_WINDOWS:
         keep = np.sort(np.random.default_rng(seed).choice(len(S), MAX_WINDOWS, replace=False))
         S, X = S[keep], X[keep]
-    name = trials.name
-    net, _ = train_cached(
-        S, X, candidate_config(BODY_CANDIDATE, seed, epochs, N, M),
-        name=f"{name}-{tag}", meta={"dataset": name, "fold": tag}, threads=1,
-    )  # fmt: skip
-    return net
+    return S, X, candidate_config(BODY_CANDIDATE, seed, epochs, N, M)
+
+
+def _network_cached(trials: BodySet, seed: int, epochs: int | None, dims: tuple[int, Any]) -> bool:
+    """Whether :func:`body_network` of `trials` (tag "all") is in the cache."""
+    from ..training import cache_path
+
+    S, X, cfg = _network_inputs(trials, seed, epochs, dims)
+    return cache_path(S, X, cfg, name=f"{trials.name}-all").is_file()
 
 
 def gain_unit(net: MLPFeatureMap, trials: BodySet) -> float:
@@ -339,8 +353,10 @@ def _loaded(seed: int, quick: bool, dataset: str) -> tuple[BodySet, BodySet]:
 
 
 def stage_kind(stage: str) -> str:
-    """Which cached work a whole-body stage belongs to: ``"simlpe"`` or ``"body"``."""
-    return "simlpe" if stage.removeprefix("planning ").startswith("simlpe") else "body"
+    """Which cached work a whole-body stage belongs to: ``"networks"`` (the body
+    network's), ``"simlpe"`` (siMLPe's networks and selection) or ``"body"``."""
+    st = stage.removeprefix("planning ")
+    return "simlpe" if st.startswith("simlpe") else "networks" if st == "networks" else "body"
 
 
 def body_cold(
@@ -349,16 +365,19 @@ def body_cold(
 ) -> dict[str, bool]:  # fmt: skip
     """Whether :func:`run_body` with these arguments would make (``True``) or read from
     the cache the selection of the body network (``"body"``, with its fold networks) and
-    of siMLPe (``"simlpe"``): what the time estimate needs to know before the run."""
+    of siMLPe (``"simlpe"``), and the body network (``"networks"``): what the time
+    estimate needs to know before the run."""
     from .body_simlpe import SIMLPE_METHODS
     from .body_simlpe import selection_path as simlpe_path
 
     if lead_ms_asked is not None:
         dims = (dims[0], leads_from_ms(lead_ms_asked, BODY_RATES[dataset]))
-    out = {"body": False, "simlpe": False}
+    out = {"body": False, "simlpe": False, "networks": False}
+    epochs = 5 if quick else None
     for s in seeds:
         train = _loaded(s, quick, dataset)[0]
         out["body"] |= not selection_path(train, n_folds, quick, s, dims).is_file()
+        out["networks"] |= not _network_cached(train, s, epochs, dims)
         if "simlpe-rls" in methods:
             out["simlpe"] |= not simlpe_path(train, n_folds, quick, s, dims[1]).is_file()
         elif any(m in SIMLPE_METHODS for m in methods):
@@ -394,6 +413,7 @@ def run_body(
             asked.setdefault(leads_from_ms([v], rate)[0], float(v))
     ms = dict(zip(lead_frames(dims[1]), lead_ms(lead_frames(dims[1]), rate), strict=True))
     sets = {s: _loaded(s, quick, dataset) for s in seeds}
+    trained = any(not _network_cached(sets[s][0], s, epochs, dims) for s in seeds)
     net_tasks: list[tuple[Any, ...]] = []
     paths: dict[int, Path] = {}
     cached: dict[int, BodySelection | None] = {}
@@ -450,5 +470,6 @@ def run_body(
         if s == seeds[0]:
             forecasts[m] = res
     sel_rows = [{"seed": s, **r} for s in seeds for r in sels[s].rows]
-    cold = {"body": bool(todo), "simlpe": sim.cold if sim.adapt else bool(todo)}
+    cold = {"body": bool(todo), "simlpe": sim.cold if sim.adapt else bool(todo),
+            "networks": trained}  # fmt: skip
     return BodyRun(rows, sel_rows, forecasts, sets[seeds[0]][1], timings, cold)

@@ -249,7 +249,8 @@ def record(
         n_seeds = max(1, len(seeds[(ls, dataset, stage)]))
         basis = "train" if stage in CACHED_STAGES or stage.startswith("fit ") else "test"
         f = frames.get((dataset, basis), 0)
-        kind_of = "simlpe" if stage.startswith("simlpe") else "body"  # as body.stage_kind
+        kind_of = ("simlpe" if stage.startswith("simlpe") else "networks" if stage == "networks"
+                   else "body")  # as body.stage_kind  # fmt: skip
         c = cold.get((ls, dataset, kind_of), cold.get((ls, dataset), cold.get(dataset, True)))
         rows[(quick, ls, dataset, stage, c)] = (
             sum(secs) / n_seeds, max(1, len(secs) // n_seeds), max(secs), f

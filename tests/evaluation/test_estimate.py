@@ -155,10 +155,10 @@ def test_a_warm_whole_body_run_is_booked_warm(
     cold_run = [{**row, "stage": "networks", "seconds": 130.0},
                 {**row, "stage": "selection", "seconds": 380.0}]  # fmt: skip
     record(cold_run, quick=False, jobs=2, wall=600.0, frames={}, body=["bandai-body"],
-           cold={("horizon", "bandai-body", "body"): True})  # fmt: skip
+           cold={("horizon", "bandai-body", k): True for k in ("body", "networks")})  # fmt: skip
     warm_run = [{**row, "stage": "networks", "seconds": 0.9},
                 {**row, "stage": "simlpe selection", "seconds": 140.0}]  # fmt: skip
-    cold = {("horizon", "bandai-body", "body"): False, ("horizon", "bandai-body", "simlpe"): True}
+    cold = {("horizon", "bandai-body", k): k == "simlpe" for k in ("body", "networks", "simlpe")}
     record(warm_run, quick=False, jobs=2, wall=200.0, frames={}, body=["bandai-body"], cold=cold)
     book = CostBook.load()
     assert book.rows[(False, "horizon", "bandai-body", "networks", True)][0] == 130.0
@@ -174,7 +174,7 @@ def test_the_estimate_knows_whether_a_whole_body_selection_is_cached(
 ) -> None:
     """:func:`body_cold` reads the cache as :func:`run_body` will: cold until the body
     network's (and siMLPe's) selection files of these trials exist."""
-    from nnrls.evaluation.body import body_cold, load_body, selection_path
+    from nnrls.evaluation.body import body_cold, load_body, selection_path, stage_kind
     from nnrls.evaluation.body_simlpe import selection_path as simlpe_path
 
     require_data_dir()
@@ -185,10 +185,12 @@ def test_the_estimate_knows_whether_a_whole_body_selection_is_cached(
         return body_cold("cmu-body", (0,), meths, quick=True, n_folds=2, dims=(3, 3),
                          lead_ms_asked=lead_ms)  # fmt: skip
 
-    assert cold_of() == {"body": True, "simlpe": True}
+    assert cold_of() == {"body": True, "simlpe": True, "networks": True}
     train = load_body(0, True, "cmu-body")[0]
     for path in (selection_path(train, 2, True, 0, (3, 3)), simlpe_path(train, 2, True, 0, 3)):
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text("{}")
-    assert cold_of() == {"body": False, "simlpe": False}
-    assert cold_of([100, 250]) == {"body": True, "simlpe": True}  # other lead times
+    assert cold_of() == {"body": False, "simlpe": False, "networks": True}  # none trained
+    assert cold_of([100, 250])["body"]  # other lead times: another selection
+    assert [stage_kind(st) for st in ("networks", "planning simlpe networks", "selection")] == [
+        "networks", "simlpe", "body"]  # fmt: skip
