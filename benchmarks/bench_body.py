@@ -74,6 +74,9 @@ def frame_parts(pred: Any, P: np.ndarray, kind: str) -> dict[str, Callable[[], A
     """Callables of one frame's parts, on a predictor that has run a trial."""
     k = P.shape[0] - pred.horizon - 1
     seen = np.isfinite(P).all(axis=2)
+    base = getattr(pred, "base", pred)
+    if hasattr(base, "_pending"):  # the last row's features again (the trial's last frame
+        base._observe(k, P, seen)  # adapted on them); its earlier row was adapted on already
     if kind == "simlpe":
         return {"features": lambda: pred._features(k, P), "forecast": lambda: pred._forecast(k, P)}
     if kind.startswith("simlpe-rls+cal"):
