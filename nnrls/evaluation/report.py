@@ -334,6 +334,15 @@ def check_writable(out: Path) -> Path:
     return out
 
 
+def _intervals(result: EvaluationResult) -> pd.DataFrame:
+    """The bootstrap intervals of the study at the paper's horizons and, when it ran, of
+    the planning study (``lead_set`` says which; horizons in frames)."""
+    parts = [bootstrap_intervals(result.per_trial).assign(lead_set="horizon")]
+    if result.planning is not None:
+        parts.append(bootstrap_intervals(result.planning.per_trial).assign(lead_set="planning"))
+    return pd.concat(parts, ignore_index=True)
+
+
 def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
     result.file_results().to_csv(folder / "results.csv", index=False)
     result.calibration.to_csv(folder / "calibration.csv", index=False)
@@ -343,7 +352,7 @@ def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
     (folder / "table1.tex").write_text(table1_latex(t1))
     horizon_table(result).to_csv(folder / "horizons.csv")
     seed_summary(result.results).to_csv(folder / "summary.csv", index=False)
-    bootstrap_intervals(result.per_trial).to_csv(folder / "intervals.csv", index=False)
+    _intervals(result).to_csv(folder / "intervals.csv", index=False)
     _comparisons(result).to_csv(folder / "comparisons.csv", index=False)
     result.timings.to_csv(folder / "timings.csv", index=False)
     result.selection_table().to_csv(folder / "selection.csv", index=False)

@@ -15,6 +15,8 @@ from nnrls.evaluation.report import MANIFEST, REPORT_FILES, write_reports
 from nnrls.features import MLPFeatureMap
 from nnrls.training import TrainConfig, train_cached
 
+from ..conftest import require_data_dir
+
 
 @pytest.fixture(scope="module")
 def small_result(tmp_path_factory: pytest.TempPathFactory) -> EvaluationResult:
@@ -179,3 +181,23 @@ def test_the_default_whole_body_run_has_simlpe_rows_and_cmu_body_lead_times() ->
     plan = res.planning.body_results()
     assert set(plan.dataset) == {"cmu-body"} and {"simlpe", "simlpe-rls"} <= set(plan.method)
     assert sorted(plan.lead_ms.dropna().unique()) == [100.0, 250.0, 500.0, 1000.0]
+
+
+def test_intervals_hold_the_coverage_and_the_planning_study(tmp_path: Path) -> None:
+    """intervals.csv: MSEE and coverage intervals of both studies, the point value inside."""
+    from nnrls.evaluation.report import _intervals
+
+    require_data_dir()
+    mp = pytest.MonkeyPatch()
+    mp.setenv("NNRLS_CACHE", str(tmp_path))
+    try:
+        res = evaluate(["kinect"], ["const-velocity"], ["causal"], quick=True,
+                       planning_ms=[100, 250], progress=False, log=None)  # fmt: skip
+    finally:
+        mp.undo()
+    iv = _intervals(res)
+    assert set(iv.lead_set) == {"horizon", "planning"}
+    assert set(iv.metric) == {"msee_cm2", "coverage95"}
+    plan = iv[(iv.lead_set == "planning") & (iv.metric == "coverage95")]
+    assert set(plan.horizon) == {"3", "7", "all"}  # 100 and 250 ms at 28.6 Hz
+    assert ((plan.lo <= plan.value) & (plan.value <= plan.hi)).all()
