@@ -17,6 +17,7 @@ across trials (``reset="keep"``, the default).
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
@@ -190,7 +191,8 @@ def replay_coverage(
     frames it approximates the wrapper, which also learns from the targets of forecasts
     whose window had a gap (under the base's block before it was widened for the gap).
     With `phases` > 0 the result is (2, L): the coverage of the first `phases` frames of
-    the trials, and of the others.
+    the trials, and of the others. NaN where there is no valid row (a lead longer than
+    every trial, a phase no trial reaches).
 
     Examples
     --------
@@ -235,10 +237,12 @@ def replay_coverage(
             for p, part in enumerate((first, ~first)):
                 hits[p] += inside[part].sum(axis=(0, 1))
                 counts[p] += valid[part].sum()
-    out: FloatArray = hits / np.maximum(counts, 1)
-    if phases:
-        return out
-    total: FloatArray = hits.sum(axis=0) / np.maximum(counts.sum(axis=0), 1)
+    with np.errstate(invalid="ignore", divide="ignore"):  # NaN: no scored row there
+        out: FloatArray = np.where(counts > 0, hits / np.maximum(counts, 1), np.nan)
+        if phases:
+            return out
+        n = counts.sum(axis=0)
+        total: FloatArray = np.where(n > 0, hits.sum(axis=0) / np.maximum(n, 1), np.nan)
     return total
 
 
@@ -249,7 +253,11 @@ def choose_step(
     """The ``(gamma, early)`` of `options` whose :func:`replay_coverage` on `runs` comes
     closest to `level` at its worst lead time (and, with `phases`, in its worse phase of
     the trials: the first `phases` frames, or the others), the first of equals; and each
-    option's worst gap."""
-    gap = {(float(g), int(e)): float(np.abs(replay_coverage(runs, g, warm_start, level,
-           early=e, phases=phases) - level).max()) for g, e in options}  # fmt: skip
-    return min(gap, key=lambda o: gap[o]), gap
+    option's worst gap. A lead or phase without a scored row does not count (its gap is
+    unknown, not 0.95); an option with none at all has the gap NaN and comes last."""
+    gap: dict[tuple[float, int], float] = {}
+    for g, e in options:
+        cov = replay_coverage(runs, g, warm_start, level, early=e, phases=phases)
+        d = np.abs(cov - level)
+        gap[(float(g), int(e))] = float(np.nanmax(d)) if np.isfinite(d).any() else math.nan
+    return min(gap, key=lambda o: (math.isnan(gap[o]), gap[o])), gap

@@ -13,7 +13,12 @@ import pytest
 from scipy.stats import chi2
 
 from nnrls.predictors.body import BodyForecast
-from nnrls.predictors.body_conformal import BodyConformalPredictor, Radii, replay_coverage
+from nnrls.predictors.body_conformal import (
+    BodyConformalPredictor,
+    Radii,
+    choose_step,
+    replay_coverage,
+)
 from nnrls.predictors.body_kinematic import BodyConstantVelocity, BodyZeroVelocity
 
 
@@ -161,3 +166,15 @@ def test_the_replay_restarts_on_a_new_skeleton_as_the_wrapper_does() -> None:
     )
     got = replay_coverage([[base.run_trial(P) for P in trials]], gamma=0.05)
     np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_a_phase_without_rows_has_no_coverage_and_does_not_choose_the_step() -> None:
+    """A lead or phase no trial reaches is NaN in the replay (not a coverage of 0), and
+    the step is chosen on the cells that have rows."""
+    base = BodyZeroVelocity(horizon=(1, 4), cov=1e-4 * np.eye(6))
+    raw = [base.run_trial(stream(60, 2, seed=s)) for s in (7, 8)]
+    by_phase = replay_coverage([raw], gamma=0.05, phases=100)  # every row is in phase one
+    assert np.isfinite(by_phase[0]).all() and np.isnan(by_phase[1]).all()
+    (g, e), gap = choose_step([raw], [(0.005, 0), (0.05, 0)], phases=100)
+    assert all(np.isfinite(v) and v < 0.9 for v in gap.values())
+    assert gap[(g, e)] == min(gap.values())
