@@ -154,12 +154,14 @@ def _network_inputs(
     return S, X, candidate_config(BODY_CANDIDATE, seed, epochs, N, M)
 
 
-def _network_cached(trials: BodySet, seed: int, epochs: int | None, dims: tuple[int, Any]) -> bool:
-    """Whether :func:`body_network` of `trials` (tag "all") is in the cache."""
+def _network_cached(
+    trials: BodySet, seed: int, epochs: int | None, dims: tuple[int, Any], tag: str = "all"
+) -> bool:
+    """Whether :func:`body_network` of `trials` with `tag` is in the cache."""
     from ..training import cache_path
 
     S, X, cfg = _network_inputs(trials, seed, epochs, dims)
-    return cache_path(S, X, cfg, name=f"{trials.name}-all").is_file()
+    return cache_path(S, X, cfg, name=f"{trials.name}-{tag}").is_file()
 
 
 def gain_unit(net: MLPFeatureMap, trials: BodySet) -> float:
@@ -348,7 +350,9 @@ class BodyRun:
 
 @functools.lru_cache(maxsize=8)
 def _loaded(seed: int, quick: bool, dataset: str) -> tuple[BodySet, BodySet]:
-    """:func:`load_body`, once per process (the time estimate and the run read the same)."""
+    """:func:`load_body`, once per :func:`~nnrls.evaluation.evaluate` (the time estimate,
+    the horizon and the planning study read the same; the evaluation clears it at its
+    start and end, so that a changed data folder is read again)."""
     return load_body(seed, quick, dataset)
 
 
@@ -367,6 +371,7 @@ def body_cold(
     the cache the selection of the body network (``"body"``, with its fold networks) and
     of siMLPe (``"simlpe"``), and the body network (``"networks"``): what the time
     estimate needs to know before the run."""
+    from ..data import DataCorruptError, DataNotFoundError
     from .body_simlpe import SIMLPE_METHODS
     from .body_simlpe import selection_path as simlpe_path
 
@@ -375,11 +380,24 @@ def body_cold(
     out = {"body": False, "simlpe": False, "networks": False}
     epochs = 5 if quick else None
     for s in seeds:
-        train = _loaded(s, quick, dataset)[0]
-        out["body"] |= not selection_path(train, n_folds, quick, s, dims).is_file()
-        out["networks"] |= not _network_cached(train, s, epochs, dims)
+        try:
+            train = _loaded(s, quick, dataset)[0]
+        except (DataNotFoundError, DataCorruptError):  # the run will skip the set
+            return dict.fromkeys(out, True)
+        made = cached_body_selection(selection_path(train, n_folds, quick, s, dims)) is None
+        out["body"] |= made
+        nets = [(train, "all")] + (
+            [
+                (BodySet([train[i] for i in fit], train.name), f"fold{f}")
+                for f, (fit, _) in enumerate(body_folds(train, n_folds))
+            ]
+            if made
+            else []
+        )  # the folds' too, when they are trained
+        out["networks"] |= any(not _network_cached(t, s, epochs, dims, tag) for t, tag in nets)
         if "simlpe-rls" in methods:
-            out["simlpe"] |= not simlpe_path(train, n_folds, quick, s, dims[1]).is_file()
+            sp = simlpe_path(train, n_folds, quick, s, dims[1])
+            out["simlpe"] |= cached_body_selection(sp) is None
         elif any(m in SIMLPE_METHODS for m in methods):
             out["simlpe"] |= out["body"]  # its network only: as cold as the rest
     return out
@@ -413,7 +431,6 @@ def run_body(
             asked.setdefault(leads_from_ms([v], rate)[0], float(v))
     ms = dict(zip(lead_frames(dims[1]), lead_ms(lead_frames(dims[1]), rate), strict=True))
     sets = {s: _loaded(s, quick, dataset) for s in seeds}
-    trained = any(not _network_cached(sets[s][0], s, epochs, dims) for s in seeds)
     net_tasks: list[tuple[Any, ...]] = []
     paths: dict[int, Path] = {}
     cached: dict[int, BodySelection | None] = {}
@@ -425,6 +442,7 @@ def run_body(
             for f, (fit_idx, _) in enumerate(body_folds(train, n_folds)):
                 fit = BodySet([train[i] for i in fit_idx], train.name)
                 net_tasks.append((fit, s, epochs, f"fold{f}", dims))
+    trained = any(not _network_cached(t, s, e, d, tag) for t, s, e, tag, d in net_tasks)
     sim = SimlpeStage(methods, sets, n_folds, quick, dims[1])  # its tasks share the phases
     n = len(net_tasks)
     net_out = run_tasks(call, [(_network_task, *t) for t in net_tasks] + sim.network_tasks(),

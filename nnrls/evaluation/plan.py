@@ -64,6 +64,8 @@ def book_stages(
     out = []
     for name in names:
         known = sorted({k[3] for k in book.rows if k[1] == lead_set and k[2] == name})
+        if not known:  # never measured at these lead times: the estimate says "unknown"
+            out.append(PlannedStage(name, "(not measured)", True, 0, lead_set))
         for st in known:
             if st in CACHED_STAGES or st.startswith("fit ") or st in meths:
                 c = cold(name, st) if callable(cold) else cold

@@ -41,6 +41,7 @@ from ..data.glitches import mark_glitches
 from ..data.windows import lead_frames, leads_from_ms
 from ..predictors import PROTOCOLS
 from .body import BODY_DATASETS, BODY_METHODS, body_cold, run_body, stage_kind
+from .body import _loaded as loaded_bodies
 from .body_simlpe import SIMLPE_METHODS
 from .estimate import CostBook, estimate_seconds, format_minutes, record
 from .method_runs import frame_rate, method_task
@@ -198,6 +199,8 @@ def evaluate(
     on them.
     """
     t0 = time.perf_counter()
+    if lead_set != "planning":  # a study of its own: the whole-body sets are read afresh
+        loaded_bodies.cache_clear()
     log = log if log is not None else (lambda *_: None)
     user = dict(data or {})
     names = list([*list_datasets(), *BODY_DATASETS] if datasets is None else datasets)
@@ -322,20 +325,21 @@ def evaluate(
         planned = _planned(keys, sets, cold, meths_of, wanted, wants_cv, set_name)
         plan_names = [n for n in PLANNING_DATASETS if n in names + body_names]
         body_m = [m for m in meths if m in BODY_METHODS] + body_extra
+        body_run = body_names if body_m else []  # the whole-body sets that will run
         flags = {b: body_cold(b, seed_list, body_m, quick=quick, n_folds=n_folds,
                               dims=(N, int(horizon)), lead_ms_asked=lead_ms)
-                 for b in body_names if body_m}  # fmt: skip
-        planned += _book_stages(body_names, seed_list, lambda n, st: flags[n][stage_kind(st)],
+                 for b in body_run}  # fmt: skip
+        planned += _book_stages(body_run, seed_list, lambda n, st: flags[n][stage_kind(st)],
                                 meths + body_extra, set_name)  # fmt: skip
         if planning_ms is not None:
             plan_m = [m for m in meths if m in PLANNING_METHODS or m in BODY_METHODS]
             pflags = {b: body_cold(b, seed_list, body_m, quick=quick, n_folds=n_folds,
                                    dims=(N, int(horizon)), lead_ms_asked=planning_ms)
-                      for b in body_names if body_m}  # fmt: skip
+                      for b in body_run}  # fmt: skip
             pcold = _planning_cold(keys, sets, fps, planning_ms, N, epochs, n_folds, quick,
-                                   wants_cv)  # fmt: skip
+                                   any(m in SELECTED for m in plan_m))  # fmt: skip
             planned += _book_stages(
-                plan_names, seed_list,
+                [n for n in plan_names if n not in body_names or n in body_run], seed_list,
                 lambda n, st: pflags[n][stage_kind(st)] if n in pflags else pcold.get(n, True),
                 plan_m + body_extra, "planning",
             )  # fmt: skip
@@ -491,6 +495,7 @@ def evaluate(
                cold=out.cold, frames=frames, body=body_names, lead_set=set_name)  # fmt: skip
         log(f"took {out.seconds:.0f} s in its stages (estimated: {format_minutes(guess)} for "
             "the whole run)")  # fmt: skip
+        loaded_bodies.cache_clear()  # the sets' memory goes with the run
     return out
 
 

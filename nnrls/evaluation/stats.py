@@ -85,9 +85,9 @@ def _pooled(
     key: list[int],
     cols: tuple[str, str] = ("sq_sum", "count"),
 ) -> np.ndarray:
-    """The pooled ratio ``sum(cols[0]) / sum(cols[1])`` in B resamples of `trials` (NaN
-    in a resample that draws a trial not in `group`)."""
-    g = group.set_index("trial").reindex(trials)
+    """The pooled ratio ``sum(cols[0]) / sum(cols[1])`` in B resamples of `trials` (a
+    trial not in `group`, one without a forecast of this method, adds nothing)."""
+    g = group.set_index("trial").reindex(trials, fill_value=0)
     counts = _resamples(len(trials), B, key)
     num = counts @ g[cols[0]].to_numpy(float)
     den = counts @ g[cols[1]].to_numpy(float)

@@ -175,7 +175,9 @@ def test_the_estimate_knows_whether_a_whole_body_selection_is_cached(
     """:func:`body_cold` reads the cache as :func:`run_body` will: cold until the body
     network's (and siMLPe's) selection files of these trials exist."""
     from nnrls.evaluation.body import body_cold, load_body, selection_path, stage_kind
+    from nnrls.evaluation.body_selection import BodySelection
     from nnrls.evaluation.body_simlpe import selection_path as simlpe_path
+    from nnrls.evaluation.selection import Adaptation
 
     require_data_dir()
     monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
@@ -187,9 +189,12 @@ def test_the_estimate_knows_whether_a_whole_body_selection_is_cached(
 
     assert cold_of() == {"body": True, "simlpe": True, "networks": True}
     train = load_body(0, True, "cmu-body")[0]
+    stored = BodySelection(Adaptation(0.0, 1.0, "trial"), (1.0, 1.0, 1.0), ()).to_json()
     for path in (selection_path(train, 2, True, 0, (3, 3)), simlpe_path(train, 2, True, 0, 3)):
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text("{}")
+        path.write_text("{}")  # unreadable: made again, so still cold
+        assert cold_of()["body" if path.name.startswith("cmu") else "simlpe"]
+        path.write_text(stored)
     assert cold_of() == {"body": False, "simlpe": False, "networks": True}  # none trained
     assert cold_of([100, 250])["body"]  # other lead times: another selection
     assert [stage_kind(st) for st in ("networks", "planning simlpe networks", "selection")] == [

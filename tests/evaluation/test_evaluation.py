@@ -138,6 +138,15 @@ def test_evaluate_skips_missing_data_with_a_reason(
     assert "kinect" in res.skipped and "nnrls data download" in res.skipped["kinect"]
     assert any(line.startswith("skipped kinect") for line in lines)
     assert set(res.results.dataset) == {"ti"}
+    # a whole-body set without its data is skipped too (the time estimate reads it first)
+    res = evaluate(["ti", "bandai-body"], ["const-velocity"], ["causal"], quick=True,
+                   progress=False, log=lines.append)  # fmt: skip
+    assert "bandai-body" in res.skipped and set(res.results.dataset) == {"ti"}
+    # and one that no asked method runs on is passed over with a word, not a KeyError
+    lines.clear()
+    evaluate(["ti", "cmu-body"], ["rls-linear"], ["causal"], quick=True, progress=False,
+             log=lines.append)  # fmt: skip
+    assert any(line.startswith("skipped cmu-body: none of the whole-body") for line in lines)
 
 
 def test_cli_evaluate_quick_writes_everything(

@@ -111,7 +111,7 @@ def test_the_replay_gives_the_coverage_of_the_wrapper_run_online(gamma: float, e
     first = np.concatenate([covered_rows(r, rows=slice(0, 30)) for r in online]).mean(axis=0)
     np.testing.assert_allclose(by_phase[0], first, atol=1e-12)
     other = replay_coverage([raw], gamma=0.3)  # the step matters: not a trivial agreement
-    assert np.abs(other - want).max() > 1e-6  # it depends on the step
+    assert np.abs(other - want).max() > 1e-6  # it depends on the step (a hit or more)
 
 
 def test_every_forecast_with_a_target_in_the_trial_is_scored() -> None:
