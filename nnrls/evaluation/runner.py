@@ -19,7 +19,6 @@ are the same for any number of jobs and on any scheduler (the step times aside).
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -40,10 +39,10 @@ from ..data import (
 from ..data.glitches import mark_glitches
 from ..data.windows import lead_frames, leads_from_ms
 from ..predictors import PROTOCOLS
-from .body import BODY_DATASETS, BODY_METHODS, body_cold, run_body, stage_kind
+from .body import BODY_DATASETS, BODY_METHODS, run_body
 from .body import _loaded as loaded_bodies
 from .body_simlpe import SIMLPE_METHODS
-from .estimate import CostBook, estimate_seconds, format_minutes, record
+from .estimate import format_minutes, record
 from .method_runs import frame_rate, method_task
 from .methods import (
     BACKEND,
@@ -55,9 +54,12 @@ from .methods import (
     train_networks,
 )
 from .online_selection import select_online
-from .plan import book_stages as _book_stages
+from .plan import body_stages as _body_stages
+from .plan import count_of as _n
+from .plan import estimate_line as _estimate_line
 from .plan import network_cached as _network_cached
 from .plan import planned_stages as _planned
+from .plan import planning_cold as _planning_cold
 from .results import (
     CALIBRATION_LEVELS,
     COLUMNS,
@@ -326,33 +328,21 @@ def evaluate(
         plan_names = [n for n in PLANNING_DATASETS if n in names + body_names]
         body_m = [m for m in meths if m in BODY_METHODS] + body_extra
         body_run = body_names if body_m else []  # the whole-body sets that will run
-        flags = {b: body_cold(b, seed_list, body_m, quick=quick, n_folds=n_folds,
-                              dims=(N, int(horizon)), lead_ms_asked=lead_ms)
-                 for b in body_run}  # fmt: skip
-        planned += _book_stages(body_run, seed_list, lambda n, st: flags[n][stage_kind(st)],
-                                meths + body_extra, set_name)  # fmt: skip
+        planned += _body_stages(body_run, seed_list, body_m, meths + body_extra, set_name,
+                                quick=quick, n_folds=n_folds, dims=(N, int(horizon)),
+                                lead_ms_asked=lead_ms)  # fmt: skip
         if planning_ms is not None:
             plan_m = [m for m in meths if m in PLANNING_METHODS or m in BODY_METHODS]
-            pflags = {b: body_cold(b, seed_list, body_m, quick=quick, n_folds=n_folds,
-                                   dims=(N, int(horizon)), lead_ms_asked=planning_ms)
-                      for b in body_run}  # fmt: skip
             pcold = _planning_cold(keys, sets, fps, planning_ms, N, epochs, n_folds, quick,
                                    any(m in SELECTED for m in plan_m))  # fmt: skip
-            planned += _book_stages(
+            planned += _body_stages(
                 [n for n in plan_names if n not in body_names or n in body_run], seed_list,
-                lambda n, st: pflags[n][stage_kind(st)] if n in pflags else pcold.get(n, True),
-                plan_m + body_extra, "planning",
+                body_m, plan_m + body_extra, "planning", quick=quick, n_folds=n_folds,
+                dims=(N, int(horizon)), lead_ms_asked=planning_ms,
+                one_joint_cold=lambda n: pcold.get(n, True), bodies=body_run,
             )  # fmt: skip
-        book = CostBook.load()
-        guess = estimate_seconds(planned, quick=quick, jobs=jobs, body=body_names, book=book)
-        where = "shipped with nnrls" if book.source == "reference" else "measured on this machine"
-        n_cold = sum(cold.values())
-        basis = f"from stage costs {where}" if math.isfinite(guess) else "no stage costs " \
-            "measured for a run like this yet"  # fmt: skip
-        made = f"networks and selections to make for {n_cold} of " \
-            f"{_n(len(cold), 'one-joint data set')}, " if cold else ""  # fmt: skip
-        log(f"estimated time: {format_minutes(guess) if math.isfinite(guess) else 'unknown'} "
-            f"({made}{_n(len(planned), 'stage')}, --jobs {jobs}; {basis})")  # fmt: skip
+        guess, line = _estimate_line(planned, cold, quick=quick, jobs=jobs, body=body_names)
+        log(line)
     net_out = run_tasks(
         _network_or_candidate,
         [("paper", t) for t in net_tasks] + [("candidate", t[3]) for t in cand_tasks],
@@ -497,30 +487,3 @@ def evaluate(
             "the whole run)")  # fmt: skip
         loaded_bodies.cache_clear()  # the sets' memory goes with the run
     return out
-
-
-def _planning_cold(
-    keys: list[tuple[int, str]], sets: dict[tuple[int, str], tuple[TrajectorySet, Any]],
-    fps: dict[tuple[int, str], float | None], planning_ms: Sequence[float], n_past: int,
-    epochs: int | None, n_folds: int, quick: bool, wants_cv: bool,
-) -> dict[str, bool]:  # fmt: skip
-    """Per one-joint data set of the planning study: whether its networks or selection
-    at the planning lead times are still to make (for the time estimate)."""
-    out: dict[str, bool] = {}
-    for key in keys:
-        s, name = key
-        rate = fps.get(key)
-        if name not in PLANNING_DATASETS or rate is None:
-            continue
-        train = sets[key][0]
-        dims = (n_past, leads_from_ms(planning_ms, rate))
-        made = not _network_cached((name, train, epochs, s, dims))
-        if wants_cv:
-            made |= cached_selection(name, train, n_folds, quick, s, dims)[1] is None
-        out[name] = out.get(name, False) or made
-    return out
-
-
-def _n(count: int, word: str) -> str:
-    """``1 network``, ``2 networks``."""
-    return f"{count} {word}" + ("" if count == 1 else "s")
