@@ -87,7 +87,7 @@ def _pooled(
 ) -> np.ndarray:
     """The pooled ratio ``sum(cols[0]) / sum(cols[1])`` in B resamples of `trials` (a
     trial not in `group`, one without a forecast of this method, adds nothing)."""
-    g = group.set_index("trial").reindex(trials, fill_value=0)
+    g = group.set_index("trial")[list(cols)].reindex(trials, fill_value=0)  # sums only
     counts = _resamples(len(trials), B, key)
     num = counts @ g[cols[0]].to_numpy(float)
     den = counts @ g[cols[1]].to_numpy(float)

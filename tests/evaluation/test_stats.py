@@ -51,3 +51,18 @@ def test_the_coverage_interval_is_a_bootstrap_over_whole_trials() -> None:
     assert got.lo < got.value < got.hi < 1.0  # the trials differ: a real interval
     assert got.trials == len(ids)
     assert set(iv.metric) == {"msee_cm2", "coverage95"}
+
+
+def test_a_trial_without_a_forecast_of_one_method_adds_nothing_to_its_resamples() -> None:
+    results, ids = _runs(12)  # t10 sorts before t2: the table is not in sorted order
+    pt = _table(results, ids)
+    other = pt[pt.trial != "t3"].assign(method="cv2")  # cv2 made no forecast in trial t3
+    both = pd.concat([pt, other], ignore_index=True)
+    assert pd.api.types.is_string_dtype(both.method)  # text columns, as a run's table has
+    iv = bootstrap_intervals(both, B=100)
+    for metric in ("msee_cm2", "coverage95"):
+        got = iv[(iv.method == "cv2") & (iv.metric == metric) & (iv.horizon == "all")]
+        assert len(got) == 1 and got.trials.iloc[0] == len(ids) - 1
+        assert np.isfinite(got[["value", "lo", "hi"]].to_numpy(float)).all()
+        full = iv[(iv.method == "cv") & (iv.metric == metric) & (iv.horizon == "all")]
+        assert full.trials.iloc[0] == len(ids)
