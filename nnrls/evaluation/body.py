@@ -62,6 +62,7 @@ from .body_selection import (
     fold_runs,
     take_of,
 )
+from .estimate import stage_kind
 from .methods import BACKEND
 from .selection import GRID, QUICK_GRID, Adaptation, candidate_config
 
@@ -354,13 +355,6 @@ def _loaded(seed: int, quick: bool, dataset: str) -> tuple[BodySet, BodySet]:
     the horizon and the planning study read the same; the evaluation clears it at its
     start and end, so that a changed data folder is read again)."""
     return load_body(seed, quick, dataset)
-
-
-def stage_kind(stage: str) -> str:
-    """Which cached work a whole-body stage belongs to: ``"networks"`` (the body
-    network's), ``"simlpe"`` (siMLPe's networks and selection) or ``"body"``."""
-    st = stage.removeprefix("planning ")
-    return "simlpe" if st.startswith("simlpe") else "networks" if st == "networks" else "body"
 
 
 def body_cold(

@@ -49,6 +49,7 @@ __all__ = [
     "merge_books",
     "phase_of",
     "record",
+    "stage_kind",
     "wall_seconds",
 ]
 
@@ -227,7 +228,7 @@ def record(
     `timings` are the run's rows (dataset, stage, seconds, seed); `cold` says per data
     set whether its networks and selection were made (keys: the data set, or more
     particular ones that win: ``(lead_set, data set)`` and ``(lead_set, data set, kind)``
-    with the kind of :func:`~nnrls.evaluation.body.stage_kind`); `frames` gives per (data set,
+    with the kind of :func:`stage_kind`); `frames` gives per (data set,
     ``"train"`` or ``"test"``) the frames per seed. The overhead is the wall time the
     phases do not explain; it is kept per `kind` (``"*"`` an evaluation's, ``"fit"`` one
     of ``nnrls train --data``, so that a fit leaves an evaluation's estimate as it was).
@@ -249,9 +250,9 @@ def record(
         n_seeds = max(1, len(seeds[(ls, dataset, stage)]))
         basis = "train" if stage in CACHED_STAGES or stage.startswith("fit ") else "test"
         f = frames.get((dataset, basis), 0)
-        kind_of = ("simlpe" if stage.startswith("simlpe") else "networks" if stage == "networks"
-                   else "body")  # as body.stage_kind  # fmt: skip
-        c = cold.get((ls, dataset, kind_of), cold.get((ls, dataset), cold.get(dataset, True)))
+        c = cold.get(
+            (ls, dataset, stage_kind(stage)), cold.get((ls, dataset), cold.get(dataset, True))
+        )
         rows[(quick, ls, dataset, stage, c)] = (
             sum(secs) / n_seeds, max(1, len(secs) // n_seeds), max(secs), f
         )  # fmt: skip
@@ -319,3 +320,10 @@ def _write(
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
     tmp.write_text(buf.getvalue())
     tmp.replace(target)
+
+
+def stage_kind(stage: str) -> str:
+    """Which cached work a whole-body stage belongs to: ``"networks"`` (the body
+    network's), ``"simlpe"`` (siMLPe's networks and selection) or ``"body"``."""
+    st = stage.removeprefix("planning ")
+    return "simlpe" if st.startswith("simlpe") else "networks" if st == "networks" else "body"

@@ -10,7 +10,7 @@ from typing import Any
 
 from ..data import TrajectorySet
 from ..data.windows import lead_frames
-from .estimate import CACHED_STAGES, CostBook, PlannedStage
+from .estimate import CACHED_STAGES, CostBook, PlannedStage, stage_kind
 
 __all__ = [
     "body_stages",
@@ -117,7 +117,7 @@ def body_stages(
     :func:`~nnrls.evaluation.body.body_cold` finds them (for `body_methods` at
     `lead_ms_asked`). `bodies`: which of `names` are whole-body sets (default all); the
     others are one-joint sets, cold as `one_joint_cold` says (default cold)."""
-    from .body import body_cold, stage_kind
+    from .body import body_cold
 
     whole = list(names if bodies is None else bodies)
     flags = {b: body_cold(b, tuple(seeds), body_methods, quick=quick, n_folds=n_folds,

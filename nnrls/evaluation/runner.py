@@ -323,12 +323,12 @@ def evaluate(
     ]
     cold = {key[1]: not _network_cached(t) or (wants_cv and cached[key][1] is None)
             for key, t in zip(keys, net_tasks, strict=True)}  # fmt: skip
+    body_methods = [m for m in meths if m in BODY_METHODS] + body_extra
     if top:
         planned = _planned(keys, sets, cold, meths_of, wanted, wants_cv, set_name)
         plan_names = [n for n in PLANNING_DATASETS if n in names + body_names]
-        body_m = [m for m in meths if m in BODY_METHODS] + body_extra
-        body_run = body_names if body_m else []  # the whole-body sets that will run
-        planned += _body_stages(body_run, seed_list, body_m, meths + body_extra, set_name,
+        body_run = body_names if body_methods else []  # the whole-body sets that will run
+        planned += _body_stages(body_run, seed_list, body_methods, meths + body_extra, set_name,
                                 quick=quick, n_folds=n_folds, dims=(N, int(horizon)),
                                 lead_ms_asked=lead_ms)  # fmt: skip
         if planning_ms is not None:
@@ -337,7 +337,7 @@ def evaluate(
                                    any(m in SELECTED for m in plan_m))  # fmt: skip
             planned += _body_stages(
                 [n for n in plan_names if n not in body_names or n in body_run], seed_list,
-                body_m, plan_m + body_extra, "planning", quick=quick, n_folds=n_folds,
+                body_methods, plan_m + body_extra, "planning", quick=quick, n_folds=n_folds,
                 dims=(N, int(horizon)), lead_ms_asked=planning_ms,
                 one_joint_cold=lambda n: pcold.get(n, True), bodies=body_run,
             )  # fmt: skip
@@ -435,7 +435,6 @@ def evaluate(
     out.calibration = pd.DataFrame(calib)
     out.per_trial = pd.DataFrame(sums)
     # ---- the whole body (its own stages: networks, selection, methods)
-    body_methods = [m for m in meths if m in BODY_METHODS] + body_extra
     out.cold = dict(cold)
     for bname in body_names if body_methods else []:
         try:
