@@ -343,6 +343,38 @@ def _intervals(result: EvaluationResult) -> pd.DataFrame:
     return pd.concat(parts, ignore_index=True)
 
 
+#: the tables of a run that need nothing but its rows (kept when a report fails)
+RAW_TABLES = ("results.csv", "calibration.csv", "timings.csv", "selection.csv")
+INCOMPLETE = "incomplete"
+
+
+def _keep_raw(result: EvaluationResult, out: Path) -> str:
+    """Write what can be written of :data:`RAW_TABLES` into ``out/incomplete`` (after a
+    report failed); the sentence that says where they are."""
+    tables = {
+        "results.csv": result.file_results,
+        "calibration.csv": lambda: result.calibration,
+        "timings.csv": lambda: result.timings,
+        "selection.csv": result.selection_table,
+    }
+    folder = out / INCOMPLETE
+    folder.mkdir(exist_ok=True)
+    kept = []
+    for name, table in tables.items():
+        try:
+            table().to_csv(folder / f".{name}.part", index=False)
+            os.replace(folder / f".{name}.part", folder / name)
+            kept.append(name)
+        except Exception:  # keep whatever can be kept
+            (folder / f".{name}.part").unlink(missing_ok=True)
+    if not kept:
+        return f"the reports failed and none of this run's tables could be written to {out}"
+    return (
+        f"the reports failed; {out} keeps the previous run's output, and this run's "
+        f"{', '.join(kept)} are in {folder}"
+    )
+
+
 def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
     result.file_results().to_csv(folder / "results.csv", index=False)
     result.calibration.to_csv(folder / "calibration.csv", index=False)
@@ -432,7 +464,11 @@ def write_reports(
     out = check_writable(out)
     tmp = Path(tempfile.mkdtemp(prefix=".nnrls-out-", dir=out))
     try:
-        names = _write_tables(result, tmp)
+        try:
+            names = _write_tables(result, tmp)
+        except Exception as exc:  # the run is not lost: its raw tables are kept
+            exc.add_note(_keep_raw(result, out))
+            raise
         if figures is not None:
             for p in figures(tmp / "figures"):
                 names.append(p.relative_to(tmp).as_posix())

@@ -64,12 +64,21 @@ def test_reports_come_with_a_manifest_and_stale_files_go(
     assert not [p for p in out.iterdir() if p.name.startswith(".nnrls-out-")]
 
 
+def _files(out: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+
+
+def _first_run(result: EvaluationResult, tmp_path: Path) -> tuple[Path, dict[str, bytes]]:
+    """A complete output in ``tmp_path/out`` and its files."""
+    out = tmp_path / "out"
+    write_reports(result, out, manifest={"run": 1})
+    return out, _files(out)
+
+
 def test_an_interrupted_write_leaves_the_previous_output(
     small_result: EvaluationResult, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    out = tmp_path / "out"
-    write_reports(small_result, out, manifest={"run": 1})
-    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    out, before = _first_run(small_result, tmp_path)
 
     def interrupted(result: object, folder: Path) -> list[str]:
         (folder / "results.csv").write_text("half")
@@ -78,8 +87,29 @@ def test_an_interrupted_write_leaves_the_previous_output(
     monkeypatch.setattr(rep, "_write_tables", interrupted)
     with pytest.raises(KeyboardInterrupt):
         write_reports(small_result, out, manifest={"run": 2})
-    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
-    assert after == before
+    assert _files(out) == before
+    assert not [p for p in out.iterdir() if p.name.startswith(".nnrls-out-")]
+
+
+def test_a_failing_report_keeps_the_runs_raw_tables(
+    small_result: EvaluationResult, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import pandas as pd
+
+    out, before = _first_run(small_result, tmp_path)
+
+    def broken(result: object) -> None:
+        raise TypeError("a derived table failed")
+
+    monkeypatch.setattr(rep, "_intervals", broken)
+    with pytest.raises(TypeError, match="a derived table failed") as info:
+        write_reports(small_result, out, manifest={"run": 2})
+    assert any(str(out / "incomplete") in note for note in info.value.__notes__)
+    assert _files(out) == before  # the previous complete output, manifest included
+    kept = sorted(p.name for p in (out / "incomplete").iterdir())
+    assert kept == sorted(rep.RAW_TABLES)
+    back = pd.read_csv(out / "incomplete" / "results.csv")
+    assert len(back) == len(small_result.file_results()) > 0
     assert not [p for p in out.iterdir() if p.name.startswith(".nnrls-out-")]
 
 
