@@ -203,6 +203,13 @@ class _Replay(Predictor):
         t = self._tracks[self._trial]
         return t.means[self.k].copy(), t.covs[self.k].copy()
 
+    def forecast(self) -> tuple[FloatArray, FloatArray]:
+        """The recorded forecast: issued (widened, calibrated, checked) when it was
+        recorded, so it is not checked again."""
+        if not self.ready:
+            raise ValueError(f"{self.name}: the recorded expert was not ready at k = {self.k}")
+        return self._forecast()
+
 
 def _replays(
     parts: list[Predictor], tracks: Sequence[Sequence[tuple[_Track, ...]]], which: int

@@ -327,9 +327,9 @@ class AggregatePredictor(Predictor):
 
     def _push(self, p: FloatArray | None) -> None:
         """p(k) (validated; None: missing) to every expert, then to the aggregate."""
-        for e in self.experts:
+        for e in self.experts:  # validated once, here: each expert gets its own copy
             e.causal = self.causal
-            e.observe(p)
+            e._guarded_observe(None if p is None else p.copy())
         super()._push(p)
 
     def _observed(self) -> None:
