@@ -203,6 +203,10 @@ class _Replay(Predictor):
         t = self._tracks[self._trial]
         return t.means[self.k].copy(), t.covs[self.k].copy()
 
+    def calibrate(self, scales: Any) -> Predictor:
+        """Refused: the recorded forecasts were calibrated, if at all, when recorded."""
+        raise TypeError(f"{self.name}: a replay of recorded forecasts cannot be calibrated")
+
     def forecast(self) -> tuple[FloatArray, FloatArray]:
         """The recorded forecast: issued (widened, calibrated, checked) when it was
         recorded, so it is not checked again."""

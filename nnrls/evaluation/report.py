@@ -344,35 +344,41 @@ def _intervals(result: EvaluationResult) -> pd.DataFrame:
 
 
 #: the tables of a run that need nothing but its rows (kept when a report fails)
-RAW_TABLES = ("results.csv", "calibration.csv", "timings.csv", "selection.csv")
+RAW_TABLES: dict[str, Callable[[EvaluationResult], pd.DataFrame]] = {
+    "results.csv": lambda r: r.file_results(), "selection.csv": lambda r: r.selection_table(),
+    "calibration.csv": lambda r: r.calibration, "timings.csv": lambda r: r.timings}  # fmt: skip
 INCOMPLETE = "incomplete"
 
 
-def _keep_raw(result: EvaluationResult, out: Path) -> str:
-    """Write what can be written of :data:`RAW_TABLES` into ``out/incomplete`` (after a
-    report failed); the sentence that says where they are."""
-    tables = {
-        "results.csv": result.file_results,
-        "calibration.csv": lambda: result.calibration,
-        "timings.csv": lambda: result.timings,
-        "selection.csv": result.selection_table,
-    }
+def _keep_raw(result: EvaluationResult, out: Path, previous: bool) -> str:
+    """After a report failed: what can be written of :data:`RAW_TABLES`, into a fresh
+    ``out/incomplete`` (replacing an earlier one, whole); the sentence that says where
+    they are (`previous`: whether `out` holds an earlier complete output). Never raises."""
+    before = (f"{out} keeps the previous run's complete output" if previous
+              else f"no report was written to {out}")  # fmt: skip
     folder = out / INCOMPLETE
-    folder.mkdir(exist_ok=True)
-    kept = []
-    for name, table in tables.items():
-        try:
-            table().to_csv(folder / f".{name}.part", index=False)
-            os.replace(folder / f".{name}.part", folder / name)
-            kept.append(name)
-        except Exception:  # keep whatever can be kept
-            (folder / f".{name}.part").unlink(missing_ok=True)
-    if not kept:
-        return f"the reports failed and none of this run's tables could be written to {out}"
-    return (
-        f"the reports failed; {out} keeps the previous run's output, and this run's "
-        f"{', '.join(kept)} are in {folder}"
-    )
+    tmp: Path | None = None
+    try:
+        if folder.exists() and not folder.is_dir():
+            raise FileExistsError(f"{folder} exists and is not a folder")
+        tmp = Path(tempfile.mkdtemp(prefix=".nnrls-incomplete-", dir=out))
+        kept = []
+        for name, table in RAW_TABLES.items():
+            try:
+                table(result).to_csv(tmp / name, index=False)
+                kept.append(name)
+            except Exception:  # keep whatever can be kept
+                (tmp / name).unlink(missing_ok=True)
+        if not kept:
+            return f"the reports failed; {before}, and none of this run's tables could be kept"
+        shutil.rmtree(folder, ignore_errors=True)  # an earlier failure's: superseded
+        os.replace(tmp, folder)
+    except Exception as exc:  # the report's own error is the one to raise
+        return f"the reports failed; {before}, and this run's tables could not be kept ({exc})"
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return f"the reports failed; {before}, and this run's {', '.join(kept)} are in {folder}"
 
 
 def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
@@ -456,22 +462,24 @@ def write_reports(
     deleted (stale), the new files are moved into place, and ``manifest.json`` (the
     version, command line, seed, data checksums, wall time and the list of files) is
     written last. An interrupted run leaves either the old complete output or no
-    manifest, never a mix that looks complete.
+    manifest, never a mix that looks complete. A table or figure that fails leaves the raw
+    tables in ``out/incomplete`` (:func:`_keep_raw`; the next complete write removes it).
 
     `figures` is called with the folder to draw the figures in (``figures/`` inside the
     temporary folder). Returns the paths written.
     """
     out = check_writable(out)
+    had_output = (out / MANIFEST).is_file()
     tmp = Path(tempfile.mkdtemp(prefix=".nnrls-out-", dir=out))
     try:
         try:
             names = _write_tables(result, tmp)
+            if figures is not None:
+                for p in figures(tmp / "figures"):
+                    names.append(p.relative_to(tmp).as_posix())
         except Exception as exc:  # the run is not lost: its raw tables are kept
-            exc.add_note(_keep_raw(result, out))
+            exc.add_note(_keep_raw(result, out, had_output))
             raise
-        if figures is not None:
-            for p in figures(tmp / "figures"):
-                names.append(p.relative_to(tmp).as_posix())
         names = sorted(set(names))
         previous = _previous_files(out)
         (out / MANIFEST).unlink(missing_ok=True)
@@ -485,6 +493,8 @@ def write_reports(
         info["files"] = names
         (tmp / MANIFEST).write_text(json.dumps(info, indent=2, default=str) + "\n")
         os.replace(tmp / MANIFEST, out / MANIFEST)
+        if (out / INCOMPLETE).is_dir():  # an earlier failure's tables: superseded now
+            shutil.rmtree(out / INCOMPLETE, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return [out / n for n in names] + [out / MANIFEST]

@@ -239,7 +239,11 @@ class Predictor(ABC):
         self._start()
 
     def observe(self, position: Any) -> None:
-        """Observe the newest position p(k), shape (3,); None or a NaN row is a missing frame."""
+        """Observe the newest position p(k), shape (3,); None or a NaN row is a missing frame.
+
+        (The wrappers, :class:`AggregatePredictor` and :class:`ConformalPredictor`, validate
+        a position once and hand each expert its own copy through the guarded step, not
+        through this method: a subclass reacts to a frame in its ``_observed`` hook.)"""
         self._guarded_observe(as_position(position))  # validated first: a bad one changes nothing
 
     @guarded()

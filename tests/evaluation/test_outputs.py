@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -96,21 +97,47 @@ def test_a_failing_report_keeps_the_runs_raw_tables(
 ) -> None:
     import pandas as pd
 
-    out, before = _first_run(small_result, tmp_path)
-
-    def broken(result: object) -> None:
+    def broken(*_: object) -> None:
         raise TypeError("a derived table failed")
 
+    # a first run that fails: nothing was there before, and the note says so
+    first = tmp_path / "first"
+    with monkeypatch.context() as mp:
+        mp.setattr(rep, "_intervals", broken)
+        with pytest.raises(TypeError, match="a derived table failed") as info:
+            write_reports(small_result, first)
+    assert "no report was written" in info.value.__notes__[0]
+    assert sorted(p.name for p in first.iterdir()) == ["incomplete"]
+
+    out, before = _first_run(small_result, tmp_path)
+    (out / "incomplete").mkdir()
+    (out / "incomplete" / "old.txt").write_text("an earlier failure's")
     monkeypatch.setattr(rep, "_intervals", broken)
     with pytest.raises(TypeError, match="a derived table failed") as info:
         write_reports(small_result, out, manifest={"run": 2})
-    assert any(str(out / "incomplete") in note for note in info.value.__notes__)
+    (note,) = info.value.__notes__
+    assert "keeps the previous run's complete output" in note and str(out / "incomplete") in note
     assert _files(out) == before  # the previous complete output, manifest included
     kept = sorted(p.name for p in (out / "incomplete").iterdir())
-    assert kept == sorted(rep.RAW_TABLES)
+    assert kept == sorted(rep.RAW_TABLES)  # the earlier failure's folder replaced whole
     back = pd.read_csv(out / "incomplete" / "results.csv")
     assert len(back) == len(small_result.file_results()) > 0
-    assert not [p for p in out.iterdir() if p.name.startswith(".nnrls-out-")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".nnrls-")]
+
+    # a failing figure keeps them too; a file in the way: the report's error, and a note
+    shutil.rmtree(out / "incomplete")
+    (out / "incomplete").write_text("the user's own file")
+    monkeypatch.undo()
+    with pytest.raises(TypeError, match="a derived table failed") as info:
+        write_reports(small_result, out, figures=broken)  # type: ignore[arg-type]
+    assert "could not be kept" in info.value.__notes__[0]
+    assert (out / "incomplete").read_text() == "the user's own file"
+    (out / "incomplete").unlink()
+    with pytest.raises(TypeError, match="a derived table failed"):
+        write_reports(small_result, out, figures=broken)  # type: ignore[arg-type]
+    assert sorted(p.name for p in (out / "incomplete").iterdir()) == sorted(rep.RAW_TABLES)
+    write_reports(small_result, out)  # a complete output supersedes them
+    assert not (out / "incomplete").exists() and _files(out).keys() == before.keys()
 
 
 def test_a_corrupt_cached_model_is_reported_removed_and_retrained(tmp_path: Path) -> None:

@@ -150,6 +150,8 @@ def test_an_aggregation_of_replayed_experts_equals_the_live_one(setting: tuple[s
     np.testing.assert_array_equal(live.regret().regret, replay.regret().regret)
     with pytest.raises(ValueError, match="only 5 trials were recorded"):
         replay.run_trial(held[0].positions, held[0].label)
+    with pytest.raises(TypeError, match="cannot be calibrated"):  # it returns them as recorded
+        replays[0].calibrate(np.ones(3))
     # a replay refuses what it did not record: another protocol, label or length
     again = AggregatePredictor([_Replay(p, t) for p, t in zip(parts, tracks, strict=True)])
     with pytest.raises(ValueError, match="causal protocol only"):
