@@ -382,8 +382,8 @@ def _keep_raw(result: EvaluationResult, out: Path, previous: bool) -> str:
 
 
 def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
-    result.file_results().to_csv(folder / "results.csv", index=False)
-    result.calibration.to_csv(folder / "calibration.csv", index=False)
+    for name, table in RAW_TABLES.items():
+        table(result).to_csv(folder / name, index=False)
     t1 = table1(result)
     t1.to_csv(folder / "table1.csv")
     (folder / "table1.md").write_text(format_table1(result) + "\n")
@@ -392,8 +392,6 @@ def _write_tables(result: EvaluationResult, folder: Path) -> list[str]:
     seed_summary(result.results).to_csv(folder / "summary.csv", index=False)
     _intervals(result).to_csv(folder / "intervals.csv", index=False)
     _comparisons(result).to_csv(folder / "comparisons.csv", index=False)
-    result.timings.to_csv(folder / "timings.csv", index=False)
-    result.selection_table().to_csv(folder / "selection.csv", index=False)
     skip: set[str] = set()  # only the tables that apply are written
     if result.planning is not None:
         plan = pd.concat(

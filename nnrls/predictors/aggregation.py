@@ -329,7 +329,7 @@ class AggregatePredictor(Predictor):
         """p(k) (validated; None: missing) to every expert, then to the aggregate."""
         for e in self.experts:  # validated once, here: each expert gets its own copy
             e.causal = self.causal
-            e._guarded_observe(None if p is None else p.copy())
+            e._observe_validated(p)
         super()._push(p)
 
     def _observed(self) -> None:

@@ -241,15 +241,17 @@ class Predictor(ABC):
     def observe(self, position: Any) -> None:
         """Observe the newest position p(k), shape (3,); None or a NaN row is a missing frame.
 
-        (The wrappers, :class:`AggregatePredictor` and :class:`ConformalPredictor`, validate
-        a position once and hand each expert its own copy through the guarded step, not
-        through this method: a subclass reacts to a frame in its ``_observed`` hook.)"""
+        (Wrappers call their experts' ``_observe_validated``: react in ``_observed``.)"""
         self._guarded_observe(as_position(position))  # validated first: a bad one changes nothing
 
     @guarded()
     def _guarded_observe(self, p: FloatArray | None) -> None:
         """Observe a validated position (None: missing) under the guard."""
         self._push(p)
+
+    def _observe_validated(self, p: FloatArray | None) -> None:
+        """What a wrapper hands its experts: a position it validated, as a copy of its own."""
+        self._guarded_observe(None if p is None else p.copy())
 
     def _push(self, p: FloatArray | None) -> None:
         """Append the position (or a stand-in) and react (composites step their parts

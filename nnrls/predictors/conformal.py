@@ -375,7 +375,7 @@ class ConformalPredictor(Predictor):
     def _push(self, p: FloatArray | None) -> None:
         """p(k) (validated; None: missing) to the base, then to the wrapper."""
         self.base.causal = self.causal
-        self.base._guarded_observe(None if p is None else p.copy())  # validated already
+        self.base._observe_validated(p)
         super()._push(p)
 
     def _observed(self) -> None:
