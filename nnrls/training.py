@@ -129,22 +129,78 @@ def build_torch_model(n_inputs: int, n_outputs: int, config: TrainConfig) -> Any
     return nn.Sequential(*layers).to(torch.float64)
 
 
-def _functional(model: Any, activation: str) -> Any:
-    """The forward pass of `model` as calls of torch's functions on its parameters: the
-    same kernels as ``model(x)`` (so the same numbers, bitwise, and the same gradients)
-    without the modules' call overhead, which is most of a training step this small."""
+def _layers(model: Any) -> list[tuple[Any, Any]]:
+    """The (weight, bias) of each linear layer of `model`, input to output."""
+    return [(m.weight, m.bias) for m in model if hasattr(m, "weight")]
+
+
+def _loss_and_grads(
+    layers: list[tuple[Any, Any]], activation: str, x: Any, y: Any
+) -> tuple[Any, list[Any]]:
+    """The mean squared error of the network on the batch ``x -> y`` and its gradient
+    with respect to ``[W1, b1, W2, b2, ...]``, by back-propagation written out.
+
+    These are the calls autograd makes for ``mse_loss(model(x), y).backward()``, one
+    for one (a linear layer is ``addmm(b, x, W.t())``; its gradients are ``g.t() @ x``
+    for W, ``g.sum(0)`` for b and ``g @ W`` for its input, then the activation's
+    backward), so the numbers are the same, bitwise (``test_training`` checks it
+    against autograd); without autograd's graph, which costs more than the arithmetic
+    in a network this small. Call under ``torch.no_grad()``.
+    """
     import torch
-    from torch.nn.functional import linear
 
+    aten = torch.ops.aten
     act = {"relu": torch.relu, "sigmoid": torch.sigmoid, "tanh": torch.tanh}[activation]
-    layers = [(m.weight, m.bias) for m in model if hasattr(m, "weight")]
+    outs = [x]
+    for w, b in layers[:-1]:
+        outs.append(act(torch.addmm(b, outs[-1], w.t())))  # h_i = act(h_{i-1} W_i^T + b_i)
+    w, b = layers[-1]
+    pred = torch.addmm(b, outs[-1], w.t())  # the linear output layer
+    loss = torch.nn.functional.mse_loss(pred, y)
+    g = aten.mse_loss_backward(torch.ones((), dtype=pred.dtype), pred, y, 1)  # 1: "mean"
+    grads: list[Any] = []
+    for i in range(len(layers) - 1, -1, -1):
+        grads[:0] = [g.t().mm(outs[i]), g.sum(0)]  # dL/dW_i, dL/db_i
+        if i:  # dL/dh_{i-1}, through the activation (nothing for the input itself)
+            g = g.mm(layers[i][0])
+            if activation == "relu":
+                g = aten.threshold_backward(g, outs[i], 0)
+            else:
+                g = getattr(aten, f"{activation}_backward")(g, outs[i])
+    return loss, grads
 
-    def forward(x: Any) -> Any:
-        for w, b in layers[:-1]:
-            x = act(linear(x, w, b))
-        return linear(x, *layers[-1])
 
-    return forward
+class _Adam:
+    """``torch.optim.Adam(params, lr, weight_decay=..., foreach=True).step()``: the
+    same foreach calls in the same order (so the same numbers, bitwise; ``test_training``
+    checks it against torch's optimizer), without the optimizer's per-step bookkeeping,
+    for gradients given rather than read from ``p.grad``. Call under ``torch.no_grad()``.
+    """
+
+    def __init__(self, params: list[Any], lr: float, weight_decay: float) -> None:
+        import torch
+
+        self.params, self.lr, self.weight_decay = params, lr, weight_decay
+        self.beta1, self.beta2, self.eps = 0.9, 0.999, 1e-8  # torch's defaults
+        self.m = [torch.zeros_like(p) for p in params]  # first moments
+        self.v = [torch.zeros_like(p) for p in params]  # second moments
+        self.t = 0
+
+    def step(self, grads: list[Any]) -> None:
+        import torch
+
+        self.t += 1
+        if self.weight_decay != 0:
+            grads = list(torch._foreach_add(grads, self.params, alpha=self.weight_decay))
+        torch._foreach_lerp_(self.m, grads, 1 - self.beta1)  # m = b1 m + (1 - b1) g
+        torch._foreach_mul_(self.v, self.beta2)  # v = b2 v + (1 - b2) g^2
+        torch._foreach_addcmul_(self.v, grads, grads, 1 - self.beta2)
+        bias1 = 1 - self.beta1 ** float(self.t)
+        bias2 = 1 - self.beta2 ** float(self.t)
+        denom = torch._foreach_sqrt(self.v)  # sqrt(v / bias2) + eps
+        torch._foreach_div_(denom, bias2**0.5)
+        torch._foreach_add_(denom, self.eps)
+        torch._foreach_addcdiv_(self.params, self.m, denom, (self.lr / bias1) * -1)
 
 
 def _export(
@@ -271,12 +327,11 @@ def _train(
     Sv = torch.from_numpy(Sn[val_idx])
     Yv = torch.from_numpy(Yn[val_idx])
     model = build_torch_model(S.shape[1], X.shape[1], config)
-    # foreach: Adam's update of all parameters in a few batched ops (the same numbers as
-    # the default loop over parameters, bitwise; fewer calls)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay,
-                           foreach=True)  # fmt: skip
+    # Adam and back-propagation written out (the same numbers as torch.optim.Adam and
+    # autograd, bitwise; a third of the time in a network this small)
+    layers = _layers(model)
+    opt = _Adam([p for wb in layers for p in wb], config.lr, config.weight_decay)
     loss_fn = torch.nn.MSELoss()
-    forward = _functional(model, config.activation)
     gen = torch.Generator().manual_seed(config.seed)
     losses: list[float] = []
     vals: list[float] = []
@@ -293,16 +348,18 @@ def _train(
     for _ in bar:
         perm = torch.randperm(St.shape[0], generator=gen)
         total = 0.0
-        for start in range(0, St.shape[0], config.batch_size):
-            idx = perm[start : start + config.batch_size]
-            opt.zero_grad()
-            loss: Any = torch.nn.functional.mse_loss(forward(St[idx]), Yt[idx])
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * idx.shape[0]
-        losses.append(total / St.shape[0])
-        if n_val:
-            with torch.no_grad():
+        with torch.no_grad():
+            # the epoch's rows in shuffled order once; a batch is a slice of them
+            S_ep, Y_ep = St.index_select(0, perm), Yt.index_select(0, perm)
+            for start in range(0, St.shape[0], config.batch_size):
+                x = S_ep[start : start + config.batch_size]
+                loss, grads = _loss_and_grads(
+                    layers, config.activation, x, Y_ep[start : start + config.batch_size]
+                )
+                opt.step(grads)
+                total += float(loss) * x.shape[0]
+            losses.append(total / St.shape[0])
+            if n_val:
                 vals.append(float(loss_fn(model(Sv), Yv)))
         bar.set_postfix(loss=f"{losses[-1]:.3g}")
     seconds = time.perf_counter() - t0

@@ -172,3 +172,69 @@ def test_training_leaves_torch_global_state_as_found() -> None:
     train(S, S[:, :1], TrainConfig(hidden=(4,), epochs=2, progress=False))
     assert not torch.are_deterministic_algorithms_enabled()
     assert torch.equal(torch.random.get_rng_state(), state)
+
+
+@pytest.mark.parametrize(
+    ("activation", "hidden", "weight_decay"),
+    [("relu", (40, 40), 0.0), ("tanh", (7,), 1e-3), ("sigmoid", (5, 6, 4), 0.0)],
+)
+def test_written_out_backprop_and_adam_equal_autograd_and_torch_adam(
+    activation: str, hidden: tuple[int, ...], weight_decay: float
+) -> None:
+    """The training loop's back-propagation and Adam against autograd and
+    ``torch.optim.Adam(foreach=True)``, the independent reference: equal, bitwise, over
+    steps of batches of varying size (the last batch of an epoch is shorter)."""
+    from nnrls.training import _Adam, _layers, _loss_and_grads
+
+    cfg = TrainConfig(hidden=hidden, activation=activation)  # type: ignore[arg-type]
+    torch.manual_seed(1)
+    ours = build_torch_model(11, 9, cfg)
+    ref = build_torch_model(11, 9, cfg)
+    ref.load_state_dict(ours.state_dict())
+    opt = torch.optim.Adam(ref.parameters(), lr=1e-3, weight_decay=weight_decay, foreach=True)
+    layers = _layers(ours)
+    adam = _Adam([p for wb in layers for p in wb], 1e-3, weight_decay)
+    gen = torch.Generator().manual_seed(2)
+    for rows in [50, 50, 13, 50, 1, 50, 50, 37]:
+        x = torch.randn(rows, 11, generator=gen, dtype=torch.float64)
+        y = torch.randn(rows, 9, generator=gen, dtype=torch.float64)
+        opt.zero_grad()
+        loss_ref = torch.nn.functional.mse_loss(ref(x), y)
+        loss_ref.backward()
+        opt.step()
+        with torch.no_grad():
+            loss, grads = _loss_and_grads(layers, activation, x, y)
+            adam.step(grads)
+        assert float(loss) == float(loss_ref.detach())
+        for g, p in zip(grads, ref.parameters(), strict=True):
+            assert p.grad is not None and torch.equal(g, p.grad)
+        for a, b in zip(ours.parameters(), ref.parameters(), strict=True):
+            assert torch.equal(a, b)
+
+
+def test_training_equals_the_autograd_loop_it_replaces() -> None:
+    """:func:`train` end to end against the loop it replaced (autograd, torch's Adam,
+    batches indexed from the shuffled order), written here as the reference."""
+    S, X = small_windows()
+    cfg = TrainConfig(epochs=3, progress=False, seed=4)
+    got = train(S, X, cfg).feature_map
+    order = np.random.default_rng(cfg.seed).permutation(S.shape[0])
+    St, Yt = torch.from_numpy(S[order]), torch.from_numpy(X[order])
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        model = build_torch_model(S.shape[1], X.shape[1], cfg)
+        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, foreach=True)
+        gen = torch.Generator().manual_seed(cfg.seed)
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(St.shape[0], generator=gen)
+            for start in range(0, St.shape[0], cfg.batch_size):
+                idx = perm[start : start + cfg.batch_size]
+                opt.zero_grad()
+                torch.nn.functional.mse_loss(model(St[idx]), Yt[idx]).backward()
+                opt.step()
+    linears = [m for m in model if hasattr(m, "weight")]
+    np.testing.assert_array_equal(got.last[0], linears[-1].weight.detach().numpy().T)
+    np.testing.assert_array_equal(got.last[1], linears[-1].bias.detach().numpy())
+    for (W, b), m in zip(got.hidden, linears[:-1], strict=True):
+        np.testing.assert_array_equal(W, m.weight.detach().numpy().T)
+        np.testing.assert_array_equal(b, m.bias.detach().numpy())
