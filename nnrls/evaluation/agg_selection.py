@@ -222,46 +222,57 @@ def _replays(
     return lambda: [_Replay(p, t[which]) for p, t in zip(parts, tracks, strict=True)]
 
 
-def _select_aggregation(
-    dataset: str,
+def _fold_aggregation_scores(
     train: TrajectorySet,
     folds: list[tuple[list[int], list[int]]],
+    f: int,
     cand: str,
-    fresh: Callable[[int], SemiAdaptivePredictor],
+    rls: SemiAdaptivePredictor,
     fold_nets: dict[tuple[str, int], MLPFeatureMap],
     kalman: dict[str, KalmanPredictor],
     quick: bool,
-    rows: list[dict[str, Any]],
-) -> tuple[str, str]:
-    """The aggregation setting of ``mix-cv`` with the lowest mean held-out MSEE over the
-    folds (the experts of each fold fitted on its other folds; the Kalman filters are
-    the data set's, fitted on all training trials). Appends its rows to `rows`."""
+) -> dict[tuple[str, str], float]:
+    """The held-out MSEE of every aggregation setting on fold `f` (the experts fitted on
+    its other folds, `rls` the chosen semi-adaptable network's; the Kalman filters are
+    the data set's, fitted on all training trials)."""
     from ..predictors import ConstantVelocityPredictor, StaticNetworkPredictor
-    from .selection import _msee_cm2, _row, _run, _subset
+    from .selection import _msee_cm2, _run, _subset
 
     frames = AGG_FRAMES // 3 if quick else AGG_FRAMES
-    scores: dict[tuple[str, str], list[float]] = {a: [] for a in AGGREGATIONS}
-    for f, (fit_idx, held_idx) in enumerate(folds):
-        fit, held = _subset(train, fit_idx), spread_trials(_subset(train, held_idx), frames)
-        net = fold_nets[(cand, f)]
-        rls = fresh(f)
-        static = StaticNetworkPredictor(net, name="nn-static-cv").fit(fit)
-        cv = ConstantVelocityPredictor(n_past=net.n_past, horizon=net.leads).fit(fit)
-        parts = [rls, static, kalman["kalman-cv"], kalman["kalman-ca"], cv]
-        parts += baseline_experts(fold_nets[("paper", f)], cand, fit, net.n_past, net.leads)
-        # the experts' runs, once for every setting: the warm-up's, then the held-out's
-        # (the experts start again as fitted after the warm-up, as build_aggregate does)
-        warm = spread_trials(fit, frames)
-        tracks = [(record_expert(copy.deepcopy(p), warm), record_expert(copy.deepcopy(p), held))
-                  for p in parts]  # fmt: skip
+    fit_idx, held_idx = folds[f]
+    fit, held = _subset(train, fit_idx), spread_trials(_subset(train, held_idx), frames)
+    net = fold_nets[(cand, f)]
+    static = StaticNetworkPredictor(net, name="nn-static-cv").fit(fit)
+    cv = ConstantVelocityPredictor(n_past=net.n_past, horizon=net.leads).fit(fit)
+    parts = [rls, static, kalman["kalman-cv"], kalman["kalman-ca"], cv]
+    parts += baseline_experts(fold_nets[("paper", f)], cand, fit, net.n_past, net.leads)
+    # the experts' runs, once for every setting: the warm-up's, then the held-out's
+    # (the experts start again as fitted after the warm-up, as build_aggregate does)
+    warm = spread_trials(fit, frames)
+    tracks = [(record_expert(copy.deepcopy(p), warm), record_expert(copy.deepcopy(p), held))
+              for p in parts]  # fmt: skip
+    scores = {}
+    for setting in AGGREGATIONS:
+        agg = build_aggregate(_replays(parts, tracks, 0), fit, setting, frames, warm,
+                              after=_replays(parts, tracks, 1))  # fmt: skip
+        scores[setting] = _msee_cm2(_run(agg, held))
+    return scores
+
+
+def _choose_aggregation(
+    dataset: str, per_fold: Sequence[dict[tuple[str, str], float]], rows: list[dict[str, Any]]
+) -> tuple[str, str]:
+    """The aggregation setting of ``mix-cv`` with the lowest mean held-out MSEE over the
+    folds (`per_fold`: :func:`_fold_aggregation_scores` of each). Appends its rows to
+    `rows`."""
+    from .selection import _row
+
+    for f, scores in enumerate(per_fold):
         for setting in AGGREGATIONS:
-            agg = build_aggregate(_replays(parts, tracks, 0), fit, setting, frames, warm,
-                                  after=_replays(parts, tracks, 1))  # fmt: skip
-            value = _msee_cm2(_run(agg, held))
-            scores[setting].append(value)
-            rows.append(_row(dataset, f"mix-cv {setting[0]} {setting[1]}", f, "msee_cm2", value))
+            rows.append(_row(dataset, f"mix-cv {setting[0]} {setting[1]}", f, "msee_cm2",
+                             scores[setting]))  # fmt: skip
     means = {a: float(np.nanmean(v)) if np.isfinite(v).any() else np.inf
-             for a, v in scores.items()}  # fmt: skip
+             for a in AGGREGATIONS for v in [np.array([s[a] for s in per_fold])]}  # fmt: skip
     best = min(AGGREGATIONS, key=lambda a: (means[a], AGGREGATIONS.index(a)))
     for r in rows:
         if r["candidate"].startswith("mix-cv "):

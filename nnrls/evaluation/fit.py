@@ -28,21 +28,20 @@ from ..data.windows import Leads, lead_frames
 from ..predictors import Predictor
 from ..predictors.labels import fallback_of
 from .estimate import CostBook, PlannedStage, estimate_seconds, format_minutes, record
-from .methods import METHODS, SELECTED, SHARED_FITS, build_method
+from .methods import BACKEND, METHODS, SELECTED, SHARED_FITS, build_method
+from .online_selection import select_online
 from .plan import network_cached
-from .runner import (
-    _candidate_task,
-    _fit_task,
-    _networks_task,
-    _selection_task,
-    run_tasks,
-)
+from .runner import _candidate_task, _fit_task, _networks_task, run_tasks
 from .selection import (
     CANDIDATES,
     PARTNERS,
     Selection,
+    assemble_selection,
     cached_selection,
+    choose_adaptation,
+    fold_checks,
     fold_indices,
+    grid_scores,
     save_selection,
 )
 
@@ -87,16 +86,20 @@ def fit_method(
     selection: Selection | None = None
     cand_tasks: list[tuple[str, str, tuple[Any, ...]]] = []
     cached: tuple[str, Selection | None] = ("", None)
+    # the MEKF, SGD and Adam rows' settings: made only for the methods that use them
+    online = method in SELECTED and not METHODS[method].recommended
+    make = ""  # what of the selection this fit makes: "" nothing, "all", "online"
     if method in SELECTED:
-        path, sel = cached_selection(label, train, n_folds, quick, seed, dims)
+        path, sel = cached_selection(label, train, n_folds, quick, seed, dims, online=False)
         cached = (str(path), sel)
-        for c in CANDIDATES:
-            if c != "paper" and (sel is None or c == sel.candidate):
-                cand_tasks.append((c, "all", (label, c, train, seed, epochs, "all", dims)))
-        if sel is None:
+        make = "all" if sel is None else "online" if online and not sel.online else ""
+        if sel is not None and sel.candidate != "paper":  # the chosen network, on all
+            args = (label, sel.candidate, train, seed, epochs, "all", dims)
+            cand_tasks.append((sel.candidate, "all", args))
+        if make:  # the folds' networks (only the paper's for the online rows)
             for f, (fit_idx, _) in enumerate(fold_indices(train, n_folds)):
                 fit = TrajectorySet([train[i] for i in fit_idx], train.name)
-                for c in CANDIDATES:
+                for c in CANDIDATES if make == "all" else ("paper",):
                     args = (label, c, fit, seed, epochs, f"fold{f}", dims)
                     cand_tasks.append((c, f"fold{f}", args))
     wanted = sorted(
@@ -104,12 +107,11 @@ def fit_method(
         | (set(PARTNERS) if method in SELECTED else set())
         | ({"kalman-cv"} if method.startswith("particle") else set())
     )
-    cold = not network_cached((label, train, epochs, seed, dims)) or (
-        method in SELECTED and cached[1] is None
-    )
+    cold = not network_cached((label, train, epochs, seed, dims)) or bool(make)
     stages = ["networks", *(f"fit {f}" for f in wanted), f"build {method}"]
     if method in SELECTED:
-        stages += ["networks (selection)", "selection", "selection (online)"]
+        stages += ["networks (selection)", *(["selection"] if make != "online" else [])]
+        stages += ["selection (online)"] if online else []
     planned = [PlannedStage(label, st, cold, train.n_frames) for st in stages]
     book = CostBook.load()
     guess = estimate_seconds(planned, quick=quick, jobs=jobs, book=book, kind="fit")
@@ -144,20 +146,13 @@ def fit_method(
     timing += [{"dataset": label, "stage": f"fit {f}", "seconds": sec}
                for f, (_, sec) in zip(wanted, fit_out, strict=True)]  # fmt: skip
     if method in SELECTED:
-        selection = cached[1]
-        if selection is None:
-            kalman = {p: fits[p] for p in PARTNERS}
-            (sel, sec_rls), ((online, rows), sec_online) = run_tasks(
-                _selection_task,
-                [(part, label, train, fold_nets, kalman, n_folds, quick)
-                 for part in ("rls", "online")],
-                desc="selection",
-                **run,
-            )  # fmt: skip
-            selection = replace(sel, rows=sel.rows + tuple(rows), online=online)
+        selection, sel_timing = _select(
+            label, train, fold_nets, {p: fits[p] for p in PARTNERS}, n_folds, quick,
+            cached[1], make, online, (seed, epochs, dims), nets.candidates, run,
+        )  # fmt: skip
+        timing += sel_timing
+        if make:
             save_selection(Path(cached[0]), selection)
-            timing.append({"dataset": label, "stage": "selection", "seconds": sec_rls})
-            timing.append({"dataset": label, "stage": "selection (online)", "seconds": sec_online})
     t_build = time.perf_counter()
     pred = build_method(
         method, nets, train, seed=seed, quick=quick, fits=fits, selection=selection
@@ -180,3 +175,78 @@ def fit_method(
 
 def _networks_or_candidates(kind: str, args: tuple[Any, ...]) -> Any:
     return _networks_task(*args) if kind == "paper" else _candidate_task(*args)
+
+
+def _select(
+    label: str,
+    train: TrajectorySet,
+    fold_nets: dict[tuple[str, int], Any],
+    kalman: dict[str, Any],
+    n_folds: int,
+    quick: bool,
+    cached: Selection | None,
+    make: str,
+    online: bool,
+    net_args: tuple[int, int | None, Any],
+    candidates: dict[str, Any],
+    run: dict[str, Any],
+) -> tuple[Selection, list[dict[str, Any]]]:
+    """The selection of a fit: the cached one, or made (`make` "all") as
+    :func:`~nnrls.evaluation.selection.select` makes it, its steps as parallel tasks:
+    the grid of every candidate and fold, then every fold's checks beside the chosen
+    candidate's network on all trials (into `candidates`) and, when `online` (the
+    method uses them), the MEKF, SGD and Adam rows' settings (`make` "online": only
+    those, for a cached selection made without them). Also the timing rows."""
+    folds = fold_indices(train, n_folds)
+    timing: list[dict[str, Any]] = []
+    cand = cached.candidate if cached is not None else ""
+    if make == "all":
+        keys = [(c, f) for c in CANDIDATES for f in range(len(folds))]
+        grid = run_tasks(_step, [("grid", (train, fold_nets, c, f, n_folds, quick, BACKEND))
+                                 for c, f in keys], desc="selection (grid)", **run)  # fmt: skip
+        scores = {k: v for k, (v, _) in zip(keys, grid, strict=True)}
+        cand, adapt, rows = choose_adaptation(label, scores, quick)
+        timing += [{"dataset": label, "stage": "selection", "seconds": sec} for _, sec in grid]
+    tasks: list[tuple[str, tuple[Any, ...]]] = []
+    if make == "all":
+        tasks += [("checks", (train, fold_nets, kalman, cand, adapt, f, n_folds, quick,
+                              BACKEND)) for f in range(len(folds))]  # fmt: skip
+    if make and cand != "paper" and cand not in candidates:
+        seed, epochs, dims = net_args
+        tasks.append(("network", (label, cand, train, seed, epochs, "all", dims)))
+    if make and online:
+        paper = {f: fold_nets[("paper", f)] for f in range(len(folds))}
+        tasks.append(("online", (label, train, paper, folds, quick)))
+    out = run_tasks(_step, tasks, desc="selection", **run) if tasks else []
+    checks = []
+    selection = cached
+    for (kind, _), (value, sec) in zip(tasks, out, strict=True):
+        stage = {"checks": "selection", "network": "networks (selection)",
+                 "online": "selection (online)"}[kind]  # fmt: skip
+        timing.append({"dataset": label, "stage": stage, "seconds": sec})
+        if kind == "checks":
+            checks.append(value)
+        elif kind == "network":
+            candidates[cand] = value
+    if make == "all":
+        n_leads = kalman[PARTNERS[0]].n_leads
+        selection = assemble_selection(label, cand, adapt, rows, checks, n_leads)
+    if selection is None:
+        raise RuntimeError("a fit needs a selection: cached or made")
+    for (kind, _), (value, _) in zip(tasks, out, strict=True):
+        if kind == "online":
+            choices, online_rows = value
+            selection = replace(selection, rows=selection.rows + tuple(online_rows),
+                                online=choices)  # fmt: skip
+    return selection, timing
+
+
+def _step(kind: str, args: tuple[Any, ...]) -> Any:
+    """One task of a fit's selection (:func:`_select`)."""
+    if kind == "grid":
+        return grid_scores(*args)
+    if kind == "checks":
+        return fold_checks(*args)
+    if kind == "network":
+        return _candidate_task(*args)
+    return select_online(*args)

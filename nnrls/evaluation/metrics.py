@@ -28,7 +28,14 @@ from .._validation import FloatArray
 from ..gaussian import chi2_quantile, ellipsoid_volume, log_pdf_batch
 from ..predictors import TrialResult
 
-__all__ = ["METRICS", "block_stats", "coverage_curve", "score_trials", "usable"]
+__all__ = [
+    "METRICS",
+    "block_stats",
+    "calibration_scales",
+    "coverage_curve",
+    "score_trials",
+    "usable",
+]
 
 METRICS = ("msee_cm2", "rmse_cm", "coverage95", "nll", "volume_cm3", "step_us")
 AXES = ("x", "y", "z")
@@ -141,3 +148,31 @@ def coverage_curve(
         parts.append(block_stats(E[ok], C[ok], h)["maha2"])
     maha = np.concatenate(parts)
     return np.array([float(np.mean(maha <= chi2_quantile(lv, 3))) for lv in levels])
+
+
+def _maha2(results: Sequence[TrialResult], horizon: int) -> FloatArray:
+    """Squared Mahalanobis distances (rows, M) of the complete rows."""
+    out = []
+    for r in results:
+        keep = r.valid if r.valid is not None else np.ones(len(r), dtype=bool)
+        if not keep.any():
+            continue
+        e = r.errors[keep]
+        C = r.covs[keep]
+        cols = []
+        for h in range(horizon):
+            sl = slice(3 * h, 3 * h + 3)
+            cols.append(log_pdf_batch(e[:, sl], C[:, sl, sl]).maha2)
+        out.append(np.column_stack(cols))
+    return np.concatenate(out) if out else np.zeros((0, horizon))
+
+
+def calibration_scales(results: Sequence[TrialResult], horizon: int) -> FloatArray:
+    r"""Per-horizon covariance scales: the 95th percentile of :math:`d^2` over
+    :math:`\chi^2_3(0.95)` (1 where there are no rows)."""
+    d2 = _maha2(results, horizon)
+    if d2.shape[0] == 0:
+        return np.ones(horizon)
+    q = np.quantile(d2, 0.95, axis=0)
+    out: FloatArray = np.clip(q / chi2_quantile(0.95, 3), 1e-6, 1e6)
+    return out

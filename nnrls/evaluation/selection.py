@@ -49,12 +49,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .._validation import FloatArray
 from ..data import TrajectorySet, make_windows, trial_group
 from ..data.directory import TRAINING_CODE, cache_dir, code_hash
 from ..data.windows import Leads, lead_frames
 from ..features import MLPFeatureMap
-from ..gaussian import chi2_quantile, log_pdf_batch
 from ..predictors import KalmanPredictor, Predictor, SemiAdaptivePredictor
 from ..predictors.result import TrialResult
 from ..training import (
@@ -68,11 +66,13 @@ from .agg_selection import (
     AGGREGATIONS,
     WARM_FRAMES,
     _aggregation,
-    _select_aggregation,
+    _choose_aggregation,
+    _fold_aggregation_scores,
     build_aggregate,
     spread_trials,
 )
 from .grid_pass import grid_msee
+from .metrics import calibration_scales
 from .online_selection import GUARD, MAX_FRAMES, ONLINE_GRID, QUICK_ONLINE_GRID
 
 __all__ = [
@@ -249,34 +249,6 @@ def _msee_cm2(results: Sequence[TrialResult]) -> float:
     return float(1e4 * np.mean(np.concatenate(sq))) if sq else float("nan")
 
 
-def _maha2(results: Sequence[TrialResult], horizon: int) -> FloatArray:
-    """Squared Mahalanobis distances (rows, M) of the complete rows."""
-    out = []
-    for r in results:
-        keep = r.valid if r.valid is not None else np.ones(len(r), dtype=bool)
-        if not keep.any():
-            continue
-        e = r.errors[keep]
-        C = r.covs[keep]
-        cols = []
-        for h in range(horizon):
-            sl = slice(3 * h, 3 * h + 3)
-            cols.append(log_pdf_batch(e[:, sl], C[:, sl, sl]).maha2)
-        out.append(np.column_stack(cols))
-    return np.concatenate(out) if out else np.zeros((0, horizon))
-
-
-def calibration_scales(results: Sequence[TrialResult], horizon: int) -> FloatArray:
-    r"""Per-horizon covariance scales: the 95th percentile of :math:`d^2` over
-    :math:`\chi^2_3(0.95)` (1 where there are no rows)."""
-    d2 = _maha2(results, horizon)
-    if d2.shape[0] == 0:
-        return np.ones(horizon)
-    q = np.quantile(d2, 0.95, axis=0)
-    out: FloatArray = np.clip(q / chi2_quantile(0.95, 3), 1e-6, 1e6)
-    return out
-
-
 @dataclass(frozen=True)
 class Selection:
     """What the cross-validation chose for one data set (and the whole table)."""
@@ -371,13 +343,16 @@ def cached_selection(
     quick: bool,
     seed: int,
     dims: tuple[int, Any] = (3, 3),
+    online: bool = True,
 ) -> tuple[Path, Selection | None]:
-    """The cache file of a selection, and the selection if it is there and readable."""
+    """The cache file of a selection, and the selection if it is there and readable
+    (with `online`: and has the MEKF, SGD and Adam rows' settings, made only for them)."""
     key = _cache_key(dataset, train, n_folds, quick, seed, dims)
     path = cache_dir() / "selection" / f"{dataset}-{key}.json"
     if path.is_file():
         try:
-            return path, Selection.from_json(path.read_text())
+            sel = Selection.from_json(path.read_text())
+            return path, sel if sel.online or not online else None
         except (ValueError, KeyError, TypeError) as exc:
             warnings.warn(
                 f"the cached selection {path} is unreadable ({exc}); it is made again",
@@ -402,6 +377,88 @@ def save_selection(path: Path, sel: _JSONable) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def grid_scores(
+    train: TrajectorySet,
+    fold_nets: dict[tuple[str, int], MLPFeatureMap],
+    cand: str,
+    f: int,
+    n_folds: int,
+    quick: bool = False,
+    backend: str = "numpy",
+) -> list[float]:
+    """The held-out MSEE of candidate `cand` on fold `f` with every adaptation setting
+    of the grid, in one bank pass (the first step of :func:`select`)."""
+    fit_idx, held_idx = fold_indices(train, n_folds)[f]
+    fit, held = _subset(train, fit_idx), _held(train, held_idx, quick)
+    net = fold_nets[(cand, f)]
+
+    def one(a: Adaptation) -> float:
+        pred = selected_network_predictor(net, a, fit, backend=backend, msee="off")
+        return _msee_cm2(_run(pred, held))
+
+    return grid_msee(net, QUICK_GRID if quick else GRID, gain_unit(net, fit), held, one)
+
+
+def choose_adaptation(
+    dataset: str, scores: dict[tuple[str, int], list[float]], quick: bool = False
+) -> tuple[str, Adaptation, list[dict[str, Any]]]:
+    """The candidate and adaptation with the lowest mean held-out MSEE over the folds
+    (`scores[(cand, fold)]`: :func:`grid_scores`), and the table's rows."""
+    grid = QUICK_GRID if quick else GRID
+    rows: list[dict[str, Any]] = []
+    means: dict[tuple[str, Adaptation], list[float]] = {}
+    for (cand, f), values in scores.items():
+        for a, value in zip(grid, values, strict=True):
+            means.setdefault((cand, a), []).append(value)
+            rows.append(_row(dataset, f"{cand} {a.label}", f, "msee_cm2", value))
+    mean = {key: float(np.mean(v)) for key, v in means.items()}
+    cand, adapt = min(mean, key=lambda key: (mean[key], list(mean).index(key)))
+    for r in rows:
+        r["chosen"] = r["candidate"] == f"{cand} {adapt.label}"
+    return cand, adapt, rows
+
+
+def fold_checks(
+    train: TrajectorySet,
+    fold_nets: dict[tuple[str, int], MLPFeatureMap],
+    kalman: dict[str, KalmanPredictor],
+    cand: str,
+    adapt: Adaptation,
+    f: int,
+    n_folds: int,
+    quick: bool = False,
+    backend: str = "numpy",
+) -> tuple[list[TrialResult], dict[tuple[str, str], float]]:
+    """The chosen setting's runs on held-out fold `f` (for the calibration) and the
+    aggregation settings' scores there (the third step of :func:`select`)."""
+    folds = fold_indices(train, n_folds)
+
+    def fresh() -> SemiAdaptivePredictor:
+        fit = _subset(train, folds[f][0])
+        return selected_network_predictor(fold_nets[(cand, f)], adapt, fit, backend=backend)
+
+    runs = _run(fresh(), _held(train, folds[f][1], quick))
+    agg = _fold_aggregation_scores(train, folds, f, cand, fresh(), fold_nets, kalman, quick)
+    return runs, agg
+
+
+def assemble_selection(
+    dataset: str,
+    cand: str,
+    adapt: Adaptation,
+    rows: list[dict[str, Any]],
+    checks: Sequence[tuple[list[TrialResult], dict[tuple[str, str], float]]],
+    n_leads: int,
+) -> Selection:
+    """The selection from :func:`choose_adaptation` and every fold's :func:`fold_checks`."""
+    scales = calibration_scales([r for runs, _ in checks for r in runs], n_leads)
+    for h, s in enumerate(scales):
+        rows.append(_row(dataset, "rls-paa-cv calibration", -1, f"scale_h{h + 1}", s, True))
+    aggregation = _choose_aggregation(dataset, [agg for _, agg in checks], rows)
+    return Selection(dataset, cand, adapt, tuple(float(x) for x in scales), 0.0, (),
+                     tuple(rows), "aggregate", aggregation=aggregation)  # fmt: skip
+
+
 def select(
     dataset: str,
     train: TrajectorySet,
@@ -417,57 +474,17 @@ def select(
 
     `fold_nets[(candidate, fold)]` is the candidate's network trained on the fold's fit
     trials (:func:`train_candidate` on :func:`fold_indices`); `kalman` the fitted Kalman
-    filters the mixture may take as partner (:data:`PARTNERS`).
+    filters the mixture may take as partner (:data:`PARTNERS`). Its steps run here one
+    after the other (``nnrls train`` runs :func:`grid_scores` and :func:`fold_checks` as
+    parallel tasks, then :func:`choose_adaptation` and :func:`assemble_selection`).
     """
-    folds = fold_indices(train, n_folds)
-    grid = QUICK_GRID if quick else GRID
-    rows: list[dict[str, Any]] = []
-    scores: dict[tuple[str, Adaptation], list[float]] = {}
-    for cand in CANDIDATES:
-        for f, (fit_idx, held_idx) in enumerate(folds):
-            fit, held = _subset(train, fit_idx), _held(train, held_idx, quick)
-            net = fold_nets[(cand, f)]
-
-            def one(a: Adaptation, net: MLPFeatureMap = net, fit: TrajectorySet = fit,
-                    held: TrajectorySet = held) -> float:  # fmt: skip
-                pred = selected_network_predictor(net, a, fit, backend=backend, msee="off")
-                return _msee_cm2(_run(pred, held))
-
-            values = grid_msee(net, grid, gain_unit(net, fit), held, one)  # one bank pass
-            for a, value in zip(grid, values, strict=True):
-                scores.setdefault((cand, a), []).append(value)
-                rows.append(_row(dataset, f"{cand} {a.label}", f, "msee_cm2", value))
-    means = {key: float(np.mean(v)) for key, v in scores.items()}
-    best = min(means, key=lambda key: (means[key], list(means).index(key)))
-    cand, adapt = best
-    for r in rows:
-        r["chosen"] = r["candidate"] == f"{cand} {adapt.label}"
-
-    # calibration and the mixture, on the same folds (fresh predictors for each run)
-    def fresh(f: int) -> SemiAdaptivePredictor:
-        fit = _subset(train, folds[f][0])
-        return selected_network_predictor(fold_nets[(cand, f)], adapt, fit, backend=backend)
-
-    rls_runs: list[TrialResult] = []
-    for f, (_, held_idx) in enumerate(folds):
-        rls_runs += _run(fresh(f), _held(train, held_idx, quick))
-    M = kalman[PARTNERS[0]].n_leads
-    scales = calibration_scales(rls_runs, M)
-    for h, s in enumerate(scales):
-        rows.append(_row(dataset, "rls-paa-cv calibration", -1, f"scale_h{h + 1}", s, True))
-    aggregation = _select_aggregation(dataset, train, folds, cand, fresh, fold_nets, kalman,
-                                      quick, rows)  # fmt: skip
-    return Selection(
-        dataset,
-        cand,
-        adapt,
-        tuple(float(x) for x in scales),
-        0.0,
-        (),
-        tuple(rows),
-        "aggregate",
-        aggregation=aggregation,
-    )
+    n = len(fold_indices(train, n_folds))
+    scores = {(c, f): grid_scores(train, fold_nets, c, f, n_folds, quick, backend)
+              for c in CANDIDATES for f in range(n)}  # fmt: skip
+    cand, adapt, rows = choose_adaptation(dataset, scores, quick)
+    checks = [fold_checks(train, fold_nets, kalman, cand, adapt, f, n_folds, quick, backend)
+              for f in range(n)]  # fmt: skip
+    return assemble_selection(dataset, cand, adapt, rows, checks, kalman[PARTNERS[0]].n_leads)
 
 
 def _row(

@@ -110,3 +110,47 @@ def test_the_warm_up_takes_every_label_in_turn() -> None:
     assert [t.trial_id for t in spread_trials(trials, 10_000)] == [
         "t0", "t4", "t1", "t5", "t2", "t3"
     ]  # fmt: skip
+
+
+def test_a_fits_selection_in_parallel_steps_equals_one_select(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``nnrls train``'s selection (its steps as tasks on two workers) scores and chooses
+    as :func:`select` does in one go, and makes the MEKF, SGD and Adam rows only for a
+    method that uses them (then adds them to the cached selection)."""
+    from nnrls.data import generate_ti, prepare
+    from nnrls.data.glitches import mark_glitches
+    from nnrls.evaluation.fit import fit_method
+    from nnrls.evaluation.methods import SHARED_FITS
+    from nnrls.evaluation.selection import (
+        CANDIDATES,
+        PARTNERS,
+        cached_selection,
+        select,
+        train_candidate,
+    )
+
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    data = generate_ti(trials_per_class=3, seed=2)
+    got = fit_method(data, "rls-paa-cv", quick=True, jobs=2, progress=False).selection
+    train = prepare(mark_glitches(data))
+    folds = fold_indices(train, 2)
+    nets = {(c, f): train_candidate(train.name, c, TrajectorySet([train[i] for i in fit],
+                                    train.name), 0, 5, f"fold{f}", 3, 3)
+            for c in CANDIDATES for f, (fit, _) in enumerate(folds)}  # fmt: skip
+    kalman = {p: SHARED_FITS[p](train, True, 3, 3) for p in PARTNERS}
+    want = select(train.name, train, nets, kalman, n_folds=2, quick=True)
+    assert (got.candidate, got.adaptation, got.aggregation) == (
+        want.candidate, want.adaptation, want.aggregation)  # fmt: skip
+    assert got.online == {}  # rls-paa-cv does not use them: not made
+    np.testing.assert_allclose(got.scales, want.scales, rtol=1e-12)
+    assert [{k: v for k, v in r.items() if k != "value"} for r in got.rows] == [
+        {k: v for k, v in r.items() if k != "value"} for r in want.rows]  # fmt: skip
+    np.testing.assert_allclose([r["value"] for r in got.rows],
+                               [r["value"] for r in want.rows], rtol=1e-12)  # fmt: skip
+    # an evaluation (which runs the MEKF rows) does not take it; a fit of mekf completes it
+    assert cached_selection(train.name, train, 2, True, 0, (3, 3))[1] is None
+    mekf = fit_method(data, "mekf", quick=True, jobs=1, progress=False).selection
+    assert set(mekf.online) == {"mekf-last", "mekf", "sgd", "adam"}
+    assert mekf.rows[: len(got.rows)] == got.rows and len(mekf.rows) > len(got.rows)
+    assert cached_selection(train.name, train, 2, True, 0, (3, 3))[1] == mekf
