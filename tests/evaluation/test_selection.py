@@ -132,7 +132,7 @@ def test_a_fits_selection_in_parallel_steps_equals_one_select(
 
     monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
     data = generate_ti(trials_per_class=3, seed=2)
-    got = fit_method(data, "rls-paa-cv", quick=True, jobs=2, progress=False).selection
+    got = fit_method(data, "rls-paa-cv", quick=True, jobs=2, progress=False).selection  # type: ignore[attr-defined]
     train = prepare(mark_glitches(data))
     folds = fold_indices(train, 2)
     nets = {(c, f): train_candidate(train.name, c, TrajectorySet([train[i] for i in fit],
@@ -150,7 +150,7 @@ def test_a_fits_selection_in_parallel_steps_equals_one_select(
                                [r["value"] for r in want.rows], rtol=1e-12)  # fmt: skip
     # an evaluation (which runs the MEKF rows) does not take it; a fit of mekf completes it
     assert cached_selection(train.name, train, 2, True, 0, (3, 3))[1] is None
-    mekf = fit_method(data, "mekf", quick=True, jobs=1, progress=False).selection
+    mekf = fit_method(data, "mekf", quick=True, jobs=1, progress=False).selection  # type: ignore[attr-defined]
     assert set(mekf.online) == {"mekf-last", "mekf", "sgd", "adam"}
     assert mekf.rows[: len(got.rows)] == got.rows and len(mekf.rows) > len(got.rows)
     assert cached_selection(train.name, train, 2, True, 0, (3, 3))[1] == mekf
