@@ -158,15 +158,17 @@ def train_simlpe(
 def _fit(model: Any, P: Any, Y: Any, config: SiMLPeConfig) -> None:
     import torch
 
+    from .training import _Adam  # torch.optim.Adam's update, bitwise, with less overhead
+
     gen = torch.Generator().manual_seed(config.seed)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    params = list(model.parameters())
+    opt = _Adam(params, config.lr, config.weight_decay)
     full = torch.cat([P, Y], dim=1)  # the whole window, for the time reversal
     N, S = P.shape[1], P.shape[0]
     switch = (3 * config.iterations) // 4
     for it in range(config.iterations):
         if it == switch:
-            for g in opt.param_groups:
-                g["lr"] = config.lr_final
+            opt.lr = config.lr_final
         idx = torch.randint(0, S, (min(config.batch, S),), generator=gen)
         w = full[idx]
         if config.reverse:
@@ -178,9 +180,11 @@ def _fit(model: Any, P: Any, Y: Any, config: SiMLPeConfig) -> None:
         dv = (pred[:, 1:] - pred[:, :-1]) - (truth[:, 1:] - truth[:, :-1])
         if dv.shape[1]:
             loss = loss + torch.linalg.norm(dv, dim=-1).mean()
-        opt.zero_grad()
+        for p in params:
+            p.grad = None
         loss.backward()
-        opt.step()
+        with torch.no_grad():
+            opt.step([p.grad for p in params])
 
 
 def train_simlpe_cached(

@@ -175,29 +175,33 @@ def test_training_leaves_torch_global_state_as_found() -> None:
 
 
 @pytest.mark.parametrize(
-    ("activation", "hidden", "weight_decay"),
-    [("relu", (40, 40), 0.0), ("tanh", (7,), 1e-3), ("sigmoid", (5, 6, 4), 0.0)],
-)
+    ("activation", "hidden", "weight_decay", "single"),
+    [("relu", (40, 40), 0.0, False), ("tanh", (7,), 1e-3, False),
+     ("sigmoid", (5, 6, 4), 0.0, False), ("relu", (8, 8), 1e-4, True)],
+)  # fmt: skip
 def test_written_out_backprop_and_adam_equal_autograd_and_torch_adam(
-    activation: str, hidden: tuple[int, ...], weight_decay: float
+    activation: str, hidden: tuple[int, ...], weight_decay: float, single: bool
 ) -> None:
     """The training loop's back-propagation and Adam against autograd and
     ``torch.optim.Adam(foreach=True)``, the independent reference: equal, bitwise, over
-    steps of batches of varying size (the last batch of an epoch is shorter)."""
+    steps of batches of varying size (the last batch of an epoch is shorter). `single`:
+    float32 against torch's default (single-tensor) Adam, as siMLPe's training uses it."""
     from nnrls.training import _Adam, _layers, _loss_and_grads
 
     cfg = TrainConfig(hidden=hidden, activation=activation)  # type: ignore[arg-type]
     torch.manual_seed(1)
-    ours = build_torch_model(11, 9, cfg)
-    ref = build_torch_model(11, 9, cfg)
+    dtype = torch.float32 if single else torch.float64
+    ours = build_torch_model(11, 9, cfg).to(dtype)
+    ref = build_torch_model(11, 9, cfg).to(dtype)
     ref.load_state_dict(ours.state_dict())
-    opt = torch.optim.Adam(ref.parameters(), lr=1e-3, weight_decay=weight_decay, foreach=True)
+    opt = torch.optim.Adam(ref.parameters(), lr=1e-3, weight_decay=weight_decay,
+                           foreach=not single)  # fmt: skip
     layers = _layers(ours)
     adam = _Adam([p for wb in layers for p in wb], 1e-3, weight_decay)
     gen = torch.Generator().manual_seed(2)
     for rows in [50, 50, 13, 50, 1, 50, 50, 37]:
-        x = torch.randn(rows, 11, generator=gen, dtype=torch.float64)
-        y = torch.randn(rows, 9, generator=gen, dtype=torch.float64)
+        x = torch.randn(rows, 11, generator=gen, dtype=dtype)
+        y = torch.randn(rows, 9, generator=gen, dtype=dtype)
         opt.zero_grad()
         loss_ref = torch.nn.functional.mse_loss(ref(x), y)
         loss_ref.backward()

@@ -24,7 +24,7 @@ ALLOWED: dict[str, set[str]] = {
     "filters": {"gaussian", "activations", "_validation"},
     "predictors": {"filters", "features", "data", "gaussian", "_validation"},
     "training": {"features", "parameterization", "data", "_validation"},
-    "training_simlpe": {"predictors", "data", "_validation"},
+    "training_simlpe": {"predictors", "data", "training", "_validation"},  # training: Adam
     "evaluation": {
         "predictors",
         "filters",

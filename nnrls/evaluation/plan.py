@@ -43,8 +43,10 @@ def planned_stages(
     fits: list[str],
     wants_cv: bool,
     lead_set: str,
+    online: bool = True,
 ) -> list[PlannedStage]:
-    """The stages of the one-joint data sets (per seed) that the run will make."""
+    """The stages of the one-joint data sets (per seed) that the run will make (`online`:
+    with the MEKF, SGD and Adam settings)."""
     out = []
     for key in keys:
         name = key[1]
@@ -52,7 +54,8 @@ def planned_stages(
         c = cold[name]
         stages = ["networks", *(f"fit {f}" for f in fits)]
         if wants_cv:
-            stages += ["networks (selection)", "selection", "selection (online)"]
+            stages += ["networks (selection)", "selection"]
+            stages += ["selection (online)"] if online else []
         out += [PlannedStage(name, st, c, train.n_frames, lead_set) for st in stages]
         out += [PlannedStage(name, m, c, test.n_frames, lead_set) for m in meths_of[key]]
     return out
@@ -103,7 +106,7 @@ def planning_cold(
         dims = (n_past, leads_from_ms(planning_ms, rate))
         made = not network_cached((name, train, epochs, s, dims))
         if wants_cv:
-            made |= cached_selection(name, train, n_folds, quick, s, dims)[1] is None
+            made |= cached_selection(name, train, n_folds, quick, s, dims, online=False)[1] is None
         out[name] = out.get(name, False) or made
     return out
 

@@ -295,16 +295,18 @@ def evaluate(
     epochs = 5 if quick else None
     n_folds = folds if folds is not None else (2 if quick else 3)  # quick: 2 unless given
     wants_cv = any(m in SELECTED for m in meths)
+    # the MEKF, SGD and Adam settings: made only when one of those rows runs
+    online = any(m in SELECTED and not METHODS[m].recommended for m in meths)
     cached: dict[tuple[int, str], tuple[str, Selection | None]] = {}
     cand_tasks: list[tuple[tuple[int, str], str, str, tuple[Any, ...]]] = []
     for key in keys if wants_cv else []:
         s, name = key
         train = sets[key][0]
         dims = dims_of[key]
-        path, sel = cached_selection(name, train, n_folds, quick, s, dims)
+        path, sel = cached_selection(name, train, n_folds, quick, s, dims, online=online)
         cached[key] = (str(path), sel)
-        needed = [c for c in CANDIDATES if c != "paper" and (sel is None or c == sel.candidate)]
-        for c in needed:
+        if sel is not None and sel.candidate != "paper":  # else trained once it is chosen
+            c = sel.candidate
             cand_tasks.append((key, c, "all", (name, c, train, s, epochs, "all", dims)))
         if sel is None:
             for fold, (fit_idx, _) in enumerate(fold_indices(train, n_folds)):
@@ -325,7 +327,7 @@ def evaluate(
             for key, t in zip(keys, net_tasks, strict=True)}  # fmt: skip
     body_methods = [m for m in meths if m in BODY_METHODS] + body_extra
     if top:
-        planned = _planned(keys, sets, cold, meths_of, wanted, wants_cv, set_name)
+        planned = _planned(keys, sets, cold, meths_of, wanted, wants_cv, set_name, online)
         plan_names = [n for n in PLANNING_DATASETS if n in names + body_names]
         body_run = body_names if body_methods else []  # the whole-body sets that will run
         planned += _body_stages(body_run, seed_list, body_methods, meths + body_extra, set_name,
@@ -384,26 +386,33 @@ def evaluate(
         (part, key[1], sets[key][0], fold_nets[key], {p: fits[key][p] for p in PARTNERS},
          n_folds, quick)
         for key in sel_keys
-        for part in ("rls", "online")
+        for part in ("rls", "online")[: 2 if online else 1]
     ]  # fmt: skip
-    sel_out = run_tasks(
-        _selection_task,
-        sel_args,
-        desc="selection",
-        **run,
-    )
+    sel_out = run_tasks(_selection_task, sel_args, desc="selection", **run)
     for key in keys if wants_cv else []:
         sel = cached[key][1]
         if sel is not None:
             out.selections[key] = sel
-    for i, key in enumerate(sel_keys):
-        (sel, sec), ((online, online_rows), sec_online) = sel_out[2 * i], sel_out[2 * i + 1]
-        sel = replace(sel, rows=sel.rows + tuple(online_rows), online=online)
+    parts = iter(sel_out)
+    for key in sel_keys:
+        sel, sec = next(parts)
+        timing.append({"seed": key[0], "dataset": key[1], "stage": "selection", "seconds": sec})
+        if online:
+            (choices, online_rows), sec = next(parts)
+            sel = replace(sel, rows=sel.rows + tuple(online_rows), online=choices)
+            timing.append({"seed": key[0], "dataset": key[1], "stage": "selection (online)",
+                           "seconds": sec})  # fmt: skip
         save_selection(Path(cached[key][0]), sel)
         out.selections[key] = sel
-        timing.append({"seed": key[0], "dataset": key[1], "stage": "selection", "seconds": sec})
-        timing.append({"seed": key[0], "dataset": key[1], "stage": "selection (online)",
-                       "seconds": sec_online})  # fmt: skip
+    # the chosen candidates' networks on all training trials (the paper's is made)
+    chosen = [(k, c) for k in sel_keys if (c := out.selections[k].candidate) != "paper"]
+    made = run_tasks(_candidate_task, [(k[1], c, sets[k][0], k[0], epochs, "all", dims_of[k])
+                                       for k, c in chosen], desc="networks (chosen)",
+                     **run)  # fmt: skip
+    for (key, c), (net, sec) in zip(chosen, made, strict=True):
+        nets[key].candidates[c] = net
+        timing.append({"seed": key[0], "dataset": key[1], "stage": "networks (selection)",
+                       "seconds": sec})  # fmt: skip
     # ---- stage 5: methods
     tasks = [
         (name, m, nets[(s, name)], *sets[(s, name)], list(protocols), s, quick, fits[(s, name)],
