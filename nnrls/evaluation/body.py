@@ -60,7 +60,6 @@ from .body_selection import (
     body_folds,
     choose_setting,
     fold_runs,
-    merged_runs,
     take_of,
 )
 from .estimate import stage_kind
@@ -208,15 +207,8 @@ def selection_path(train: BodySet, n_folds: int, quick: bool, seed: int, dims: A
     return cache_dir() / "selection" / f"{train.name}-{key}.json"
 
 
-def _grid(quick: bool, part: tuple[int, int] | None = None) -> tuple[Adaptation, ...]:
-    grid = QUICK_GRID if quick else BODY_GRID
-    return grid if part is None else grid[part[0] : part[1]]
-
-
-def grid_parts(quick: bool, n: int = 4) -> list[tuple[int, int]]:
-    """The grid in `n` contiguous parts (fewer if shorter), each fold's a task of its own."""
-    k = len(_grid(quick))
-    return [(k * i // n, k * (i + 1) // n) for i in range(n) if k * i // n < k * (i + 1) // n]
+def _grid(quick: bool) -> tuple[Adaptation, ...]:
+    return QUICK_GRID if quick else BODY_GRID
 
 
 def select_body(
@@ -235,11 +227,9 @@ def select_body(
     return choose_setting(train, _grid(quick), BODY_CANDIDATE, folds, rate, path)
 
 
-def body_fold(train: BodySet, net: MLPFeatureMap, f: int, n_folds: int, quick: bool,
-              part: tuple[int, int] | None = None) -> FoldRuns:  # fmt: skip
-    """Fold `f` of :func:`select_body` (`net`: the fold's network); with `part`, only the
-    settings ``grid[part[0]:part[1]]`` (:func:`grid_parts`)."""
-    return fold_runs(train, n_folds, f, _grid(quick, part),
+def body_fold(train: BodySet, net: MLPFeatureMap, f: int, n_folds: int, quick: bool) -> FoldRuns:
+    """Fold `f` of :func:`select_body` (`net`: the fold's network)."""
+    return fold_runs(train, n_folds, f, _grid(quick),
                      lambda a, fit, val: _run(rls_predictor(net, a, fit), val))  # fmt: skip
 
 
@@ -462,20 +452,18 @@ def run_body(
             folds[s][int(tag[4:])] = net
     sim.take_networks(net_out[n:], timings)
     todo = [s for s in seeds if cached[s] is None]  # every fold of every selection a task
-    parts = grid_parts(quick)  # every part of every fold of every selection a task
-    sel_tasks = [(body_fold, sets[s][0], folds[s][f], f, n_folds, quick, p)
-                 for s in todo for f in sorted(folds[s]) for p in parts]  # fmt: skip
+    sel_tasks = [(body_fold, sets[s][0], folds[s][f], f, n_folds, quick)
+                 for s in todo for f in sorted(folds[s])]  # fmt: skip
     sel_out = run_tasks(call, sel_tasks + sim.selection_tasks(), desc="whole-body selection",
                         **run)  # fmt: skip
     sels = {s: c for s, c in cached.items() if c is not None}
     done = iter(sel_out)
     for s in todo:
-        outs = [[next(done) for _ in parts] for _ in folds[s]]  # a fold's parts, in order
-        runs = [merged_runs([o for o, _ in fold]) for fold in outs]
+        outs = [next(done) for _ in folds[s]]
         t0 = time.perf_counter()  # the choice from the folds, here
-        sels[s] = choose_setting(sets[s][0], _grid(quick), BODY_CANDIDATE, runs, rate,
-                                 str(paths[s]))  # fmt: skip
-        for sec in [*(sec for o in outs for _, sec in o), time.perf_counter() - t0]:
+        sels[s] = choose_setting(sets[s][0], _grid(quick), BODY_CANDIDATE, [o for o, _ in outs],
+                                 rate, str(paths[s]))  # fmt: skip
+        for sec in [*(sec for _, sec in outs), time.perf_counter() - t0]:
             timings.append({"seed": s, "dataset": dataset, "stage": "selection", "seconds": sec})
     sim.take_selections(list(done), timings)
 

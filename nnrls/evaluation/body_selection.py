@@ -13,7 +13,7 @@ choice needs of its forecasts: the MPJPE and the squared radii
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -105,11 +105,6 @@ def fold_runs(
         mpjpe.append(_mpjpe_cm(res))
         radii.append([Radii.of(r) for r in res])  # a fourteenth of the forecasts
     return mpjpe, radii
-
-
-def merged_runs(parts: Sequence[FoldRuns]) -> FoldRuns:
-    """A fold's runs from those of its parts of the grid (in the grid's order)."""
-    return [x for m, _ in parts for x in m], [x for _, r in parts for x in r]
 
 
 def choose_setting(

@@ -195,25 +195,3 @@ def test_a_dropout_keeps_every_forecast_finite_and_widens_it(
     before, during = k.index(28), k.index(33)
     assert np.trace(res.covs[during, 1, 0]) > np.trace(res.covs[before, 1, 0])
     assert not res.valid[during, 1] and res.valid[during, 0]
-
-
-@pytest.mark.parametrize("quick", [True, False])
-def test_a_folds_grid_in_parts_equals_the_whole_grid(
-    rng: np.random.Generator, quick: bool
-) -> None:
-    """The whole-body selection runs each fold's grid in parts, as tasks of their own:
-    the parts, merged in order, equal the fold run whole (every setting's MPJPE and
-    radii)."""
-    from nnrls.data.body import BodySet
-    from nnrls.evaluation.body import _grid, body_fold, grid_parts
-    from nnrls.evaluation.body_selection import merged_runs
-
-    joints = tuple(f"j{j}" for j in range(4))
-    body = BodySet([BodyTrial(_walk(rng, T=40), 1, f"t{i}", joints) for i in range(6)], "toy")
-    net = _net(rng)
-    parts = grid_parts(quick)
-    assert [a for p in parts for a in _grid(quick, p)] == list(_grid(quick)) and len(parts) > 1
-    whole = body_fold(body, net, 1, 3, quick)
-    mpjpe, radii = merged_runs([body_fold(body, net, 1, 3, quick, p) for p in parts])
-    assert mpjpe == whole[0] and len(mpjpe) == len(_grid(quick))
-    assert pickle.dumps(radii) == pickle.dumps(whole[1])
