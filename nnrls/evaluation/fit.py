@@ -28,7 +28,7 @@ from ..data.windows import Leads, lead_frames
 from ..predictors import Predictor
 from ..predictors.labels import fallback_of
 from .estimate import CostBook, PlannedStage, estimate_seconds, format_minutes, record
-from .methods import BACKEND, METHODS, SELECTED, SHARED_FITS, build_method
+from .methods import BACKEND, METHODS, ONLINE_SELECTED, SELECTED, SHARED_FITS, build_method
 from .online_selection import select_online
 from .plan import network_cached
 from .runner import _candidate_task, _fit_task, _networks_task, run_tasks
@@ -87,7 +87,7 @@ def fit_method(
     cand_tasks: list[tuple[str, str, tuple[Any, ...]]] = []
     cached: tuple[str, Selection | None] = ("", None)
     # the MEKF, SGD and Adam rows' settings: made only for the methods that use them
-    online = method in SELECTED and not METHODS[method].recommended
+    online = method in ONLINE_SELECTED
     make = ""  # what of the selection this fit makes: "" nothing, "all", "online"
     if method in SELECTED:
         path, sel = cached_selection(label, train, n_folds, quick, seed, dims, online=False)
@@ -218,26 +218,22 @@ def _select(
         paper = {f: fold_nets[("paper", f)] for f in range(len(folds))}
         tasks.append(("online", (label, train, paper, folds, quick)))
     out = run_tasks(_step, tasks, desc="selection", **run) if tasks else []
-    checks = []
-    selection = cached
+    done: dict[str, list[Any]] = {"checks": [], "network": [], "online": []}
     for (kind, _), (value, sec) in zip(tasks, out, strict=True):
         stage = {"checks": "selection", "network": "networks (selection)",
                  "online": "selection (online)"}[kind]  # fmt: skip
         timing.append({"dataset": label, "stage": stage, "seconds": sec})
-        if kind == "checks":
-            checks.append(value)
-        elif kind == "network":
-            candidates[cand] = value
+        done[kind].append(value)
+    if done["network"]:
+        candidates[cand] = done["network"][0]
+    selection = cached
     if make == "all":
         n_leads = kalman[PARTNERS[0]].n_leads
-        selection = assemble_selection(label, cand, adapt, rows, checks, n_leads)
+        selection = assemble_selection(label, cand, adapt, rows, done["checks"], n_leads)
     if selection is None:
         raise RuntimeError("a fit needs a selection: cached or made")
-    for (kind, _), (value, _) in zip(tasks, out, strict=True):
-        if kind == "online":
-            choices, online_rows = value
-            selection = replace(selection, rows=selection.rows + tuple(online_rows),
-                                online=choices)  # fmt: skip
+    for choices, online_rows in done["online"]:
+        selection = replace(selection, rows=selection.rows + tuple(online_rows), online=choices)
     return selection, timing
 
 

@@ -403,6 +403,8 @@ RECOMMENDED_METHOD = "mix-cv"
 RECOMMENDED = tuple(m.name for m in _LIST if m.recommended)
 #: Every method that needs the selection.
 SELECTED = tuple(m.name for m in _LIST if m.recommended or m.selected)
+#: The methods that need the selection's MEKF, SGD and Adam settings (made only for them).
+ONLINE_SELECTED = tuple(m.name for m in _LIST if m.selected and not m.recommended)
 #: The methods run when none are named.
 DEFAULT_METHODS = tuple(m.name for m in _LIST if m.default)
 

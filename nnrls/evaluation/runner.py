@@ -48,6 +48,7 @@ from .methods import (
     BACKEND,
     DEFAULT_METHODS,
     METHODS,
+    ONLINE_SELECTED,
     SELECTED,
     SHARED_FITS,
     Networks,
@@ -296,7 +297,7 @@ def evaluate(
     n_folds = folds if folds is not None else (2 if quick else 3)  # quick: 2 unless given
     wants_cv = any(m in SELECTED for m in meths)
     # the MEKF, SGD and Adam settings: made only when one of those rows runs
-    online = any(m in SELECTED and not METHODS[m].recommended for m in meths)
+    online = any(m in ONLINE_SELECTED for m in meths)
     cached: dict[tuple[int, str], tuple[str, Selection | None]] = {}
     cand_tasks: list[tuple[tuple[int, str], str, str, tuple[Any, ...]]] = []
     for key in keys if wants_cv else []:
