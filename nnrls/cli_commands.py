@@ -299,7 +299,7 @@ def _evaluate(
             from .plotting import save_figures
 
             def figures(folder: Path) -> list[Path]:
-                return save_figures(result, folder)
+                return save_figures(result, folder, jobs=args.jobs)
 
         except ImportError:
             print("figures skipped: matplotlib is not installed (pip install 'nnrls[plot]')")

@@ -16,11 +16,13 @@
 
 from __future__ import annotations
 
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._validation import check_int
 from .evaluation.runner import EvaluationResult
 from .gaussian import confidence_ellipsoid
 from .predictors import SemiAdaptivePredictor
@@ -57,14 +59,25 @@ def _plt() -> _Figures:
     return _Figures()
 
 
+#: Figures drawn but not yet saved, while :func:`save_figures` collects them to save in
+#: parallel (None: every figure is saved as it is made).
+_PENDING: ContextVar[list[tuple[Any, list[Path]]] | None] = ContextVar("_PENDING", default=None)
+
+
 def _save(fig: Any, out: Path, stem: str) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for ext in ("png", "pdf"):
-        p = out / f"{stem}.{ext}"
-        fig.savefig(p, dpi=200, bbox_inches="tight")
-        paths.append(p)
+    paths = [out / f"{stem}.{ext}" for ext in ("png", "pdf")]
+    pending = _PENDING.get()
+    if pending is None:
+        _render(fig, paths)
+    else:
+        pending.append((fig, paths))
     return paths
+
+
+def _render(fig: Any, paths: list[Path]) -> None:
+    for p in paths:
+        fig.savefig(p, dpi=200, bbox_inches="tight")
 
 
 #: colours per method, the same in every figure
@@ -231,8 +244,30 @@ def plot_calibration(result: EvaluationResult, out: Path) -> list[Path]:
     return _save(fig, out, "calibration")
 
 
-def save_figures(result: EvaluationResult, out: Path) -> list[Path]:
-    """All figures for every evaluated data set."""
+def save_figures(result: EvaluationResult, out: Path, jobs: int = 1) -> list[Path]:
+    """All figures for every evaluated data set, saved by `jobs` processes (rendering a
+    figure at 200 dpi and as PDF takes most of its time; the figures are drawn here and
+    sent to the processes, which save the same files)."""
+    jobs = check_int("jobs", jobs)
+    pending: list[tuple[Any, list[Path]]] = []
+    token = _PENDING.set(pending)
+    try:
+        paths = _draw_figures(result, out)
+    finally:
+        _PENDING.reset(token)
+    if jobs == 1 or len(pending) < 2:
+        for fig, where in pending:
+            _render(fig, where)
+    else:
+        from joblib import Parallel, delayed
+
+        Parallel(n_jobs=min(jobs, len(pending)))(
+            delayed(_render)(fig, where) for fig, where in pending
+        )
+    return paths
+
+
+def _draw_figures(result: EvaluationResult, out: Path) -> list[Path]:
     paths: list[Path] = []
     for name in result.tests:
         paths += plot_errors(result, name, out)

@@ -24,16 +24,28 @@ Examples
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
+import os
 import re
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from .body import BodySet, BodyTrial
-from .directory import DataNotFoundError, data_roots, find_file, registry
+from .directory import (
+    DataNotFoundError,
+    cache_dir,
+    code_hash,
+    data_roots,
+    find_file,
+    registry,
+)
 from .readers import read_bvh_joints
+from .recordings import sha256
 from .trajectory import Trajectory, TrajectorySet
 
 __all__ = [
@@ -110,10 +122,45 @@ def bandai_files() -> list[tuple[Path, str, str, str]]:
     return out
 
 
+#: The code that turns a take into positions: the parsed takes saved in the cache are
+#: keyed by it as well as by the file's contents, so a changed reader reads again.
+_READ_CODE = ("data/readers.py", "data/bvh_text.py", "data/bandai.py")
+
+
 def _read(path: Path) -> tuple[np.ndarray, list[str]]:
+    """The joints of one take (end sites left out), parsed once per file: later calls in
+    the process take it from memory, later runs from ``cache_dir()/takes`` (a take is
+    parsed in about 30 ms, the corpus in 7 s, and an evaluation reads it several times)."""
+    st = path.stat()
+    P, names = _read_once(str(path), st.st_size, st.st_mtime_ns)
+    return P.copy(), list(names)
+
+
+@functools.lru_cache(maxsize=4096)
+def _read_once(path: str, size: int, mtime_ns: int) -> tuple[np.ndarray, tuple[str, ...]]:
+    key = hashlib.sha256(f"{sha256(Path(path))}|{code_hash(*_READ_CODE)}".encode()).hexdigest()
+    key = key[:32]
+    saved = cache_dir() / "takes" / f"{key}.npz"
+    try:
+        with np.load(saved, allow_pickle=False) as z:
+            P = np.asarray(z["positions"], dtype=float)
+            kept = tuple(str(n) for n in z["joints"])
+        P.setflags(write=False)  # held for the process: callers get copies
+        return P, kept
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        pass  # not saved yet (or unreadable): parse it
     P, names, _ = read_bvh_joints(path, unit=0.01)
     keep = [i for i, n in enumerate(names) if not n.endswith("_end")]
-    return P[:, keep], [names[i] for i in keep]
+    P, kept = np.ascontiguousarray(P[:, keep]), tuple(names[i] for i in keep)
+    tmp = saved.with_name(f".{key}.{os.getpid()}.tmp.npz")
+    try:  # a read-only cache only costs the parse next time
+        saved.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(tmp, positions=P, joints=np.array(kept))
+        tmp.replace(saved)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+    P.setflags(write=False)  # held for the process: callers get copies
+    return P, kept
 
 
 def _content_index(path: Path, content: str, contents: list[str]) -> int:

@@ -80,3 +80,37 @@ def test_a_group_column_makes_folds_of_whole_groups() -> None:
     for fit, held in fold_indices(ts, 2):
         assert not {trial_group(ts[i]) for i in fit} & {trial_group(ts[i]) for i in held}
         assert len(held) == 4
+
+
+def test_parsed_takes_are_saved_and_equal_a_fresh_parse(
+    data_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from nnrls.data import bandai
+    from nnrls.data.readers import read_bvh_joints
+
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path))
+    path = bandai.bandai_files()[3][0]
+    P_raw, names_raw, _ = read_bvh_joints(path, unit=0.01)
+    keep = [i for i, n in enumerate(names_raw) if not n.endswith("_end")]
+    bandai._read_once.cache_clear()
+    P, names = bandai._read(path)  # parsed, then saved
+    saved = list((tmp_path / "takes").glob("*.npz"))
+    assert len(saved) == 1
+    np.testing.assert_array_equal(P, P_raw[:, keep])
+    assert names == [names_raw[i] for i in keep]
+    P[:] = 0.0  # a caller's copy: the process's memory is untouched
+    np.testing.assert_array_equal(bandai._read(path)[0], P_raw[:, keep])
+    bandai._read_once.cache_clear()
+    P2, names2 = bandai._read(path)  # from the saved file
+    np.testing.assert_array_equal(P2, P_raw[:, keep])
+    assert names2 == names
+    saved[0].write_bytes(b"PK\x03\x04 truncated")  # unreadable: parsed again, saved again
+    bandai._read_once.cache_clear()
+    np.testing.assert_array_equal(bandai._read(path)[0], P_raw[:, keep])
+    with np.load(saved[0]) as z:
+        np.testing.assert_array_equal(z["positions"], P_raw[:, keep])
+    monkeypatch.setattr(bandai, "_READ_CODE", ("data/readers.py",))  # another reader
+    bandai._read_once.cache_clear()
+    bandai._read(path)
+    assert len(list((tmp_path / "takes").glob("*.npz"))) == 2
+    bandai._read_once.cache_clear()

@@ -185,6 +185,29 @@ def test_cli_evaluate_quick_writes_everything(
     assert matplotlib.get_backend() == backend and plt.get_fignums() == figures
 
 
+def test_figures_saved_by_processes_equal_those_saved_in_turn(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import hashlib
+
+    from nnrls.plotting import save_figures
+
+    monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
+    res = evaluate(["ti"], ["rls-paa", "identifier", "kalman-cv"], ["causal"], quick=True,
+                   progress=False, log=None)  # fmt: skip
+    one = save_figures(res, tmp_path / "one")
+    two = save_figures(res, tmp_path / "two", jobs=2)
+    assert [p.name for p in one] == [p.name for p in two] and len(one) >= 6
+    for a, b in zip(one, two, strict=True):
+        assert a.is_file() and b.is_file()
+        if a.suffix == ".png":  # a PDF holds its time of creation
+            assert (
+                hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest()
+            ), a.name
+    with pytest.raises(ValueError, match="jobs"):
+        save_figures(res, tmp_path / "bad", jobs=0)
+
+
 def test_reproduce_kinect(data_dir: Path) -> None:
     from nnrls.evaluation.reproduce import reproduce
 
