@@ -318,20 +318,22 @@ def plot_body(
     lead_ms: float | None = None,
 ) -> list[Path]:
     """A whole-body test frame (``cmu-body`` or ``bandai-body``): the skeleton at time
-    k, every joint's forecast of p(k+h) by `method` (default ``simlpe-rls`` if it ran,
-    else ``rls-paa-cv``) with the shadow of its 95 % ellipsoid (the 2-D marginal at the
-    3-D level's radius) and the true p(k+h), at the lead time nearest `lead_ms` (default
-    the farthest); right, the right forearm and hand close up. Files
+    k, every joint's forecast of p(k+h) by `method` (``simlpe-rls`` or ``rls-paa-cv``,
+    whose forecasts the evaluation keeps; default the first that ran) with the shadow of
+    its 95 % ellipsoid (the 2-D marginal at the 3-D level's radius) and the true p(k+h),
+    at the lead time nearest `lead_ms` (default the farthest); right, the right forearm
+    and hand close up. Files
     ``body_<dataset>`` (``body_<dataset>_<ms>ms`` with `lead_ms`)."""
     from matplotlib.patches import Ellipse
 
+    from .evaluation.body import FIGURE_METHODS
     from .gaussian import chi2_quantile
 
     body = result.body if result is not None else None
     if body is None or body.test is None:
         return []
     if method is None:
-        method = next((m for m in ("simlpe-rls", "rls-paa-cv") if m in body.forecasts), "")
+        method = next((m for m in FIGURE_METHODS if m in body.forecasts), "")
     if method not in body.forecasts or not body.forecasts[method]:
         return []
     # the first test trial long enough to have forecasts at these lead times

@@ -325,19 +325,27 @@ def _network_task(trials: BodySet, seed: int, epochs: int | None, tag: str, dims
 
 def _method_task(
     method: str, net: Any, train: BodySet, test: BodySet, selection: BodySelection | None,
-    seed: int,
-) -> tuple[list[dict[str, Any]], list[BodyForecast]]:  # fmt: skip
+    seed: int, keep: bool = True,
+) -> tuple[list[dict[str, Any]], list[BodyForecast] | None]:  # fmt: skip
+    """The scores of one method on the test trials, and (with `keep`) its forecasts."""
     from .body_simlpe import scoring_history
 
     pred = build_body_method(method, net, train, selection, seed=seed)
     pred.min_history = max(pred.min_history, scoring_history(test.name))  # the same frames
     res = _run(pred, test)
-    return score_body(res, test.joints, joint_groups=BODY_GROUPS.get(test.name)), res
+    return score_body(res, test.joints, joint_groups=BODY_GROUPS.get(test.name)), (
+        res if keep else None
+    )
+
+
+#: The methods whose forecasts the whole-body figure draws (the first that ran).
+FIGURE_METHODS = ("simlpe-rls", "rls-paa-cv")
 
 
 @dataclass
 class BodyRun:
-    """What the whole-body stage produced (first seed's forecasts for the figures)."""
+    """What the whole-body stage produced (the first seed's forecasts of the methods of
+    :data:`FIGURE_METHODS`, for the figures)."""
 
     rows: list[dict[str, Any]]
     selection_rows: list[dict[str, Any]]
@@ -469,17 +477,20 @@ def run_body(
 
     of = {s: (nets[s], sels[s]) for s in seeds}
     pick = {m: sim.result if m in SIMLPE_METHODS else of for m in methods}  # siMLPe's own
-    tasks = [(m, pick[m][s][0], *sets[s], pick[m][s][1], s) for s in seeds for m in methods]
+    # the forecasts travel back only where the figure may use them (a method's forecasts
+    # at 1 s on bandai-body's test style are about 100 MB)
+    tasks = [(m, pick[m][s][0], *sets[s], pick[m][s][1], s, s == seeds[0] and m in FIGURE_METHODS)
+             for s in seeds for m in methods]  # fmt: skip
     out = run_tasks(_method_task, tasks, desc="whole-body methods", **run)
     rows: list[dict[str, Any]] = []
     forecasts: dict[str, list[BodyForecast]] = {}
-    for (m, *_, s), ((r, res), sec) in zip(tasks, out, strict=True):
+    for (m, *_, s, _), ((r, res), sec) in zip(tasks, out, strict=True):
         base = {"seed": s, "dataset": dataset, "method": m, "protocol": "causal",
                 "axis": "all", "lead_set": lead_set}  # fmt: skip
         rows += [{**base, **x, "lead_ms": ms.get(x["horizon"], float("nan")),
                   "lead_asked_ms": asked.get(x["horizon"], float("nan"))} for x in r]  # fmt: skip
         timings.append({"seed": s, "dataset": dataset, "stage": m, "seconds": sec})
-        if s == seeds[0]:
+        if res is not None:
             forecasts[m] = res
     sel_rows = [{"seed": s, **r} for s in seeds for r in sels[s].rows]
     cold = {"body": bool(todo), "simlpe": sim.cold if sim.adapt else bool(todo),
