@@ -7,8 +7,8 @@ Progress bars appear on a terminal only (a log gets one line per stage); ``--qui
 turns both off. The parser imports nothing heavy, so ``nnrls --help`` is quick.
 
 Environment variables: ``NNRLS_DATA`` (a folder with the data, searched first; the same
-as ``--data-dir``) and ``NNRLS_CACHE`` (networks, selections and downloads; default
-``~/.cache/nnrls``).
+as ``--data-dir``) and ``NNRLS_CACHE`` (networks, selections, parsed BVH takes and
+downloads; default ``~/.cache/nnrls``).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ nonnegative_int = _int_type(0, "at least 0")
 
 ENV_HELP = (
     "environment: NNRLS_DATA (a data folder searched first; --data-dir sets it), "
-    "NNRLS_CACHE (networks, selections, downloads; default ~/.cache/nnrls)"
+    "NNRLS_CACHE (networks, selections, parsed takes, downloads; default ~/.cache/nnrls)"
 )
 
 

@@ -193,7 +193,8 @@ def test_the_whole_body_rows_reach_results_csv_with_a_joint_column(tmp_path: Pat
     # the one-joint tables do not mix the whole body in
     assert "cmu-body" not in rep.table1(res).index
     # only the figure's method's forecasts travel back from the tasks (they are large)
-    assert res.body is not None and set(res.body.forecasts) == {"rls-paa-cv"}
+    assert res.body is not None and res.body.test is not None
+    assert set(res.body.forecasts) == {"rls-paa-cv"}
     assert len(res.body.forecasts["rls-paa-cv"]) == len(res.body.test)
 
 
