@@ -75,9 +75,12 @@ def _save(fig: Any, out: Path, stem: str) -> list[Path]:
     return paths
 
 
-def _render(fig: Any, paths: list[Path]) -> None:
-    for p in paths:
-        fig.savefig(p, dpi=200, bbox_inches="tight")
+def _render(fig: Any, paths: list[Path], rc: dict[str, Any] | None = None) -> None:
+    import matplotlib
+
+    with matplotlib.rc_context(rc):  # type: ignore[arg-type]
+        for p in paths:
+            fig.savefig(p, dpi=200, bbox_inches="tight")
 
 
 #: colours per method, the same in every figure
@@ -249,21 +252,22 @@ def save_figures(result: EvaluationResult, out: Path, jobs: int = 1) -> list[Pat
     figure at 200 dpi and as PDF takes most of its time; the figures are drawn here and
     sent to the processes, which save the same files)."""
     jobs = check_int("jobs", jobs)
+    if jobs == 1:  # each figure saved as it is drawn
+        return _draw_figures(result, out)
+    import matplotlib
+    from joblib import Parallel, delayed
+
     pending: list[tuple[Any, list[Path]]] = []
     token = _PENDING.set(pending)
     try:
         paths = _draw_figures(result, out)
     finally:
         _PENDING.reset(token)
-    if jobs == 1 or len(pending) < 2:
-        for fig, where in pending:
-            _render(fig, where)
-    else:
-        from joblib import Parallel, delayed
-
-        Parallel(n_jobs=min(jobs, len(pending)))(
-            delayed(_render)(fig, where) for fig, where in pending
-        )
+    # the processes save with this process's settings (fonts, PDF font type, ...)
+    rc = {k: v for k, v in matplotlib.rcParams.items() if k != "backend"}
+    Parallel(n_jobs=min(jobs, max(len(pending), 1)))(
+        delayed(_render)(fig, where, rc) for fig, where in pending
+    )
     return paths
 
 
@@ -329,6 +333,11 @@ def plot_body(
     from .evaluation.body import FIGURE_METHODS
     from .gaussian import chi2_quantile
 
+    if method is not None and method not in FIGURE_METHODS:
+        raise ValueError(
+            f"method must be one of {list(FIGURE_METHODS)} (the evaluation keeps only their "
+            f"forecasts), got {method!r}"
+        )
     body = result.body if result is not None else None
     if body is None or body.test is None:
         return []

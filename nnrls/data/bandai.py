@@ -29,6 +29,7 @@ import hashlib
 import json
 import os
 import re
+import tempfile
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -138,29 +139,59 @@ def _read(path: Path) -> tuple[np.ndarray, list[str]]:
 
 @functools.lru_cache(maxsize=4096)
 def _read_once(path: str, size: int, mtime_ns: int) -> tuple[np.ndarray, tuple[str, ...]]:
-    key = hashlib.sha256(f"{sha256(Path(path))}|{code_hash(*_READ_CODE)}".encode()).hexdigest()
-    key = key[:32]
-    saved = cache_dir() / "takes" / f"{key}.npz"
     try:
-        with np.load(saved, allow_pickle=False) as z:
-            P = np.asarray(z["positions"], dtype=float)
-            kept = tuple(str(n) for n in z["joints"])
-        P.setflags(write=False)  # held for the process: callers get copies
-        return P, kept
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
-        pass  # not saved yet (or unreadable): parse it
+        digest = sha256(Path(path))
+    except OSError:  # unreadable: the reader says why
+        digest = None
+    saved = None
+    if digest is not None:
+        key = hashlib.sha256(f"{digest}|{code_hash(*_READ_CODE)}".encode()).hexdigest()[:32]
+        saved = cache_dir() / "takes" / f"{key}.npz"
+        got = _load_take(saved)
+        if got is not None:
+            return got
     P, names, _ = read_bvh_joints(path, unit=0.01)
     keep = [i for i, n in enumerate(names) if not n.endswith("_end")]
     P, kept = np.ascontiguousarray(P[:, keep]), tuple(names[i] for i in keep)
-    tmp = saved.with_name(f".{key}.{os.getpid()}.tmp.npz")
-    try:  # a read-only cache only costs the parse next time
-        saved.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(tmp, positions=P, joints=np.array(kept))
-        tmp.replace(saved)
-    except OSError:
-        tmp.unlink(missing_ok=True)
+    if saved is not None:
+        _save_take(saved, P, kept)
     P.setflags(write=False)  # held for the process: callers get copies
     return P, kept
+
+
+def _load_take(saved: Path) -> tuple[np.ndarray, tuple[str, ...]] | None:
+    """A take saved by :func:`_save_take`, or None (not saved, or unreadable)."""
+    try:
+        with np.load(saved, allow_pickle=False) as z:
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                return None
+            P = np.asarray(z["positions"], dtype=float)
+            kept = tuple(str(n) for n in z["joints"])
+    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile):
+        return None
+    if P.ndim != 3 or P.shape[1:] != (len(kept), 3):
+        return None
+    P.setflags(write=False)  # held for the process: callers get copies
+    return P, kept
+
+
+def _save_take(saved: Path, P: np.ndarray, kept: tuple[str, ...]) -> None:
+    """Write atomically (a unique temporary file, then a rename); a read-only cache only
+    costs the parse next time."""
+    try:
+        saved.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(dir=saved.parent, prefix=f".{saved.stem}.", suffix=".npz")
+    except OSError:
+        return
+    tmp = Path(name)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, positions=P, joints=np.array(kept))
+        tmp.replace(saved)
+    except OSError:
+        pass
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _content_index(path: Path, content: str, contents: list[str]) -> int:

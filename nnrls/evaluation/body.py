@@ -333,9 +333,8 @@ def _method_task(
     pred = build_body_method(method, net, train, selection, seed=seed)
     pred.min_history = max(pred.min_history, scoring_history(test.name))  # the same frames
     res = _run(pred, test)
-    return score_body(res, test.joints, joint_groups=BODY_GROUPS.get(test.name)), (
-        res if keep else None
-    )
+    rows = score_body(res, test.joints, joint_groups=BODY_GROUPS.get(test.name))
+    return rows, res if keep else None
 
 
 #: The methods whose forecasts the whole-body figure draws (the first that ran).
@@ -344,8 +343,8 @@ FIGURE_METHODS = ("simlpe-rls", "rls-paa-cv")
 
 @dataclass
 class BodyRun:
-    """What the whole-body stage produced (the first seed's forecasts of the methods of
-    :data:`FIGURE_METHODS`, for the figures)."""
+    """What the whole-body stage produced (the first seed's forecasts by the first method
+    of :data:`FIGURE_METHODS` that ran, for the figure)."""
 
     rows: list[dict[str, Any]]
     selection_rows: list[dict[str, Any]]
@@ -416,11 +415,13 @@ def run_body(
     dataset: str = "cmu-body",
     lead_ms_asked: Any = None,
     lead_set: str = "horizon",
+    keep_forecasts: bool = True,
 ) -> BodyRun:
     """The whole-body evaluation of `dataset` for every seed (networks, selection,
     methods), each stage's tasks run in parallel by
     :func:`~nnrls.evaluation.tasks.run_tasks`; `lead_ms_asked` replaces the horizon of
-    `dims` by lead times in milliseconds at the data set's frame rate."""
+    `dims` by lead times in milliseconds at the data set's frame rate; `keep_forecasts`:
+    keep the first seed's forecasts by the first of :data:`FIGURE_METHODS` that runs."""
     from .body_simlpe import SIMLPE_METHODS, SimlpeStage
     from .tasks import call, run_tasks
 
@@ -477,9 +478,10 @@ def run_body(
 
     of = {s: (nets[s], sels[s]) for s in seeds}
     pick = {m: sim.result if m in SIMLPE_METHODS else of for m in methods}  # siMLPe's own
-    # the forecasts travel back only where the figure may use them (a method's forecasts
-    # at 1 s on bandai-body's test style are about 100 MB)
-    tasks = [(m, pick[m][s][0], *sets[s], pick[m][s][1], s, s == seeds[0] and m in FIGURE_METHODS)
+    # the forecasts travel back only where the figure uses them (a method's forecasts at
+    # 1 s on bandai-body's test style are about 100 MB)
+    drawn = next((m for m in FIGURE_METHODS if m in methods), None) if keep_forecasts else None
+    tasks = [(m, pick[m][s][0], *sets[s], pick[m][s][1], s, s == seeds[0] and m == drawn)
              for s in seeds for m in methods]  # fmt: skip
     out = run_tasks(_method_task, tasks, desc="whole-body methods", **run)
     rows: list[dict[str, Any]] = []

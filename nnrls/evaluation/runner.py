@@ -450,7 +450,8 @@ def evaluate(
         try:
             got = run_body(seed_list, body_methods, quick=quick, n_folds=n_folds,
                            dims=(N, int(horizon)), run=run, dataset=bname,
-                           lead_ms_asked=lead_ms, lead_set=set_name)  # fmt: skip
+                           lead_ms_asked=lead_ms, lead_set=set_name,
+                           keep_forecasts=out.body is None)  # fmt: skip
         except (DataNotFoundError, DataCorruptError) as exc:
             out.skipped[bname] = str(exc)
             log(f"skipped {bname}: {exc}")

@@ -109,6 +109,14 @@ def test_parsed_takes_are_saved_and_equal_a_fresh_parse(
     np.testing.assert_array_equal(bandai._read(path)[0], P_raw[:, keep])
     with np.load(saved[0]) as z:
         np.testing.assert_array_equal(z["positions"], P_raw[:, keep])
+    for junk in ("bare", "other joints"):  # either is a miss: parsed again
+        with saved[0].open("wb") as fh:
+            if junk == "bare":
+                np.save(fh, np.zeros(3))
+            else:
+                np.savez(fh, positions=np.zeros((2, 3, 3)), joints=np.array(["a", "b"]))
+        bandai._read_once.cache_clear()
+        np.testing.assert_array_equal(bandai._read(path)[0], P_raw[:, keep])
     monkeypatch.setattr(bandai, "_READ_CODE", ("data/readers.py",))  # another reader
     bandai._read_once.cache_clear()
     bandai._read(path)

@@ -190,13 +190,16 @@ def test_figures_saved_by_processes_equal_those_saved_in_turn(
 ) -> None:
     import hashlib
 
-    from nnrls.plotting import save_figures
+    import matplotlib
+
+    from nnrls.plotting import plot_body, save_figures
 
     monkeypatch.setenv("NNRLS_CACHE", str(tmp_path / "cache"))
     res = evaluate(["ti"], ["rls-paa", "identifier", "kalman-cv"], ["causal"], quick=True,
                    progress=False, log=None)  # fmt: skip
-    one = save_figures(res, tmp_path / "one")
-    two = save_figures(res, tmp_path / "two", jobs=2)
+    with matplotlib.rc_context({"savefig.facecolor": "0.9"}):  # reaches the processes
+        one = save_figures(res, tmp_path / "one")
+        two = save_figures(res, tmp_path / "two", jobs=2)
     assert [p.name for p in one] == [p.name for p in two] and len(one) >= 6
     for a, b in zip(one, two, strict=True):
         assert a.is_file() and b.is_file()
@@ -206,6 +209,8 @@ def test_figures_saved_by_processes_equal_those_saved_in_turn(
             ), a.name
     with pytest.raises(ValueError, match="jobs"):
         save_figures(res, tmp_path / "bad", jobs=0)
+    with pytest.raises(ValueError, match="method must be one of"):
+        plot_body(res, tmp_path / "bad", method="kalman-cv")  # its forecasts are not kept
 
 
 def test_reproduce_kinect(data_dir: Path) -> None:
