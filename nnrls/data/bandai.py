@@ -162,9 +162,7 @@ def _read_once(path: str, size: int, mtime_ns: int) -> tuple[np.ndarray, tuple[s
 def _load_take(saved: Path) -> tuple[np.ndarray, tuple[str, ...]] | None:
     """A take saved by :func:`_save_take`, or None (not saved, or unreadable)."""
     try:
-        with np.load(saved, allow_pickle=False) as z:
-            if not isinstance(z, np.lib.npyio.NpzFile):
-                return None
+        with np.load(saved, allow_pickle=False) as z:  # a bare array: TypeError, no `with`
             P = np.asarray(z["positions"], dtype=float)
             kept = tuple(str(n) for n in z["joints"])
     except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile):
