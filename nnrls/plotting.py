@@ -1,7 +1,8 @@
 """Figures like the paper's (the ``plot`` extra: matplotlib), as PNG (200 dpi) and PDF.
 
-* :func:`plot_errors`: forecast error over time at k+1..k+M, the paper's RLS-PAA, the
-  recommended method and the identifier, with the class boundaries (the paper's Fig. 4),
+* :func:`plot_errors`: forecast error over time at k+1..k+M (each labelled in ms too),
+  the paper's RLS-PAA, the recommended method and the identifier, with the class
+  boundaries (the paper's Fig. 4),
   on a log scale so that a diverging method does not flatten the others;
 * :func:`plot_trajectory`: a test trial with the recommended method's forecasts and 95 %
   ellipsoids (Fig. 2);
@@ -117,12 +118,15 @@ def plot_errors(result: EvaluationResult, dataset: str, out: Path) -> list[Path]
     trials = result.trials[(dataset, methods[0], "causal")]
     edges = np.cumsum([len(t.times) for t in trials])[:-1]
     labels = [t.label for t in trials]
+    tests = result.tests.get(dataset)
+    fps = float(tests[0].fps) if tests and tests[0].fps else None  # frames to milliseconds
     for h in range(M):
         for i, e in enumerate(edges):
             style = "-" if labels[i] != labels[i + 1] else ":"
             axes[h].axvline(e, color="k", lw=1.0 if style == "-" else 0.3, ls=style)
         axes[h].set_yscale("log")
-        axes[h].set_ylabel(f"k+{h + 1} error (cm)")
+        lead = f" ({1000.0 * (h + 1) / fps:.0f} ms)" if fps else ""
+        axes[h].set_ylabel(f"k+{h + 1}{lead} error (cm)")
     axes[0].legend(loc="upper right", fontsize=8, ncol=len(methods))
     axes[0].set_title(
         f"{dataset}: forecast error, causal protocol (log scale; solid lines: class "
